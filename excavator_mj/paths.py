@@ -1,0 +1,38 @@
+"""Where the shipped data lives: ``models/`` and ``control/``.
+
+In a source checkout (or an editable install) they sit at the repository root; in a wheel
+they are packaged under ``excavator_mj/_data/``.
+"""
+
+from pathlib import Path
+
+_PKG = Path(__file__).resolve().parent
+
+
+def _data_dir(name: str) -> Path:
+    for candidate in (_PKG.parent / name, _PKG / "_data" / name):
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError(f"cannot find the shipped '{name}/' directory near {_PKG}")
+
+
+def models_dir() -> Path:
+    return _data_dir("models")
+
+
+def control_dir() -> Path:
+    return _data_dir("control")
+
+
+def resolve_control_file(name: str | Path) -> Path:
+    """A design file: as given (relative to the working directory), else the shipped one.
+
+    ``"paper.toml"``, ``"control/paper.toml"`` and an absolute path all work. A name that
+    matches nothing is returned as given so the caller can report it.
+    """
+    p = Path(name)
+    if p.is_file():
+        return p
+    rel = Path(*p.parts[1:]) if p.parts and p.parts[0] == "control" else p
+    shipped = control_dir() / rel
+    return shipped if shipped.is_file() else p
