@@ -1,0 +1,155 @@
+"""Valve-controlled hydraulic cylinders (paper eqs. 1-4, DESIGN 2.1), stepped in plain Python.
+
+Per cylinder: spool ``x`` (normalised, first-order lag behind the saturated command), a
+critically centred 4-way valve, head chamber 1 (area ``A1``) and rod chamber 2 (``A2``)::
+
+    x > 0:  q1 = k x f(P_s - p1),   q2 = k x f(p2 - P_t)       (q1 into 1, q2 out of 2)
+    x < 0:  q1 = -k|x| f(p1 - P_t), q2 = -k|x| f(P_s - p2)
+    dp1/dt = K/V1 (q1 - A1 dh/dt),  dp2/dt = K/V2 (A2 dh/dt - q2)
+    V1 = A1 (h - z) + V01,          V2 = A2 (z + S - h) + V02        (eq. 3 + dead volumes)
+    F  = A1 p1 - A2 p2              (the friction -D dh/dt is the tendon damping in MuJoCo)
+
+with ``k = c_d w x_max sqrt(2/rho)`` and ``f(dp) = sign(dp) sqrt(|dp|)``, made linear below the
+laminar transition ``dp_tr`` so its slope stays finite at dp = 0.
+
+Numerical treatment of the stiff pressure equations (docs/plant.md), per physics step:
+
+1. compression by the piston, exact for a sealed chamber: ``p += K ln(V_old / V_new)``
+   (so the oil mass ``rho0 exp(p/K) V`` of a closed chamber is conserved to round-off);
+2. orifice flow by backward Euler, solved in closed form (the implicit equation is a quadratic
+   in sqrt(dp) on each branch), unconditionally stable however small V or dp get;
+3. a perfect relief valve and the cavitation floor: ``p`` clipped to [p_vapour, p_relief].
+
+The command sign convention is the joint's: +1 drives the joint toward positive angle; the
+valve sign (``+1`` when extending the cylinder raises the angle) is applied inside.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .params import Params
+
+
+class HydraulicCylinders:
+    """The three cylinders' valve, spool and chamber states (lists of floats, boom/arm/bucket)."""
+
+    def __init__(self, params: Params, dt: float, valve_sign):
+        pl = params.plant
+        self.dt = dt
+        self.ps, self.pt = pl.supply_pressure, pl.tank_pressure
+        self.p_relief, self.p_vapour = pl.relief_pressure, pl.vapour_pressure
+        self.bulk = pl.bulk_modulus
+        self.dp_tr = pl.laminar_transition_pressure
+        self.sqrt_dp_tr = math.sqrt(self.dp_tr)
+        js = params.joints
+        self.a1 = [j.head_area for j in js]
+        self.a2 = [j.rod_area for j in js]
+        self.z = [j.closed_length for j in js]
+        self.stroke = [j.stroke for j in js]
+        self.v01 = [j.dead_volume_head for j in js]
+        self.v02 = [j.dead_volume_rod for j in js]
+        root = math.sqrt(2.0 / pl.density)
+        self.k = [pl.discharge_coefficient * j.orifice_width * j.max_spool_stroke * root for j in js]
+        self.spool_gain = [1.0 - math.exp(-dt / j.spool_time_constant) for j in js]
+        self.sign = [1.0 if s > 0 else -1.0 for s in valve_sign]
+        self.spool = [0.0, 0.0, 0.0]
+        self.p1 = [0.0, 0.0, 0.0]
+        self.p2 = [0.0, 0.0, 0.0]
+        self.q1 = [0.0, 0.0, 0.0]  # m^3/s into chamber 1 over the last step
+        self.q2 = [0.0, 0.0, 0.0]  # m^3/s out of chamber 2 over the last step
+        self.force = [0.0, 0.0, 0.0]
+        self._v1 = [1.0, 1.0, 1.0]
+        self._v2 = [1.0, 1.0, 1.0]
+
+    # -- volumes and statics -------------------------------------------------------------
+    def volumes(self, i: int, h: float) -> tuple[float, float]:
+        """Chamber volumes [m^3] at cylinder length ``h`` [m] (eq. 3 plus dead volumes)."""
+        return (self.a1[i] * (h - self.z[i]) + self.v01[i],
+                self.a2[i] * (self.z[i] + self.stroke[i] - h) + self.v02[i])
+
+    def holding_pressures(self, i: int, force: float) -> tuple[float, float]:
+        """Chamber pressures [Pa] that hold ``force`` [N] at rest.
+
+        A1 p1 - A2 p2 = F leaves one degree of freedom; we take the split a small positive valve
+        opening settles to (equal flow velocity through both orifices:
+        (P_s - p1)/A1^2 = (p2 - P_t)/A2^2), clipped to [P_t, ...] when the load is beyond it.
+        """
+        a1, a2, ps, pt = self.a1[i], self.a2[i], self.ps, self.pt
+        r2 = (a2 / a1) ** 2
+        p1 = (force + a2 * pt + a2 * r2 * ps) / (a1 + a2 * r2)
+        p2 = pt + r2 * (ps - p1)
+        if p2 < pt:
+            p2, p1 = pt, (force + a2 * pt) / a1
+        if p1 < pt:
+            p1, p2 = pt, (a1 * pt - force) / a2
+        return p1, p2
+
+    def reset(self, h, force) -> None:
+        """Spools centred, pressures holding ``force`` [N] at lengths ``h`` [m]."""
+        for i in range(3):
+            p1, p2 = self.holding_pressures(i, force[i])
+            if max(p1, p2) > self.p_relief:
+                raise ValueError(
+                    f"cylinder {i}: holding {force[i]:.0f} N needs {max(p1, p2) / 1e6:.2f} MPa, above the relief "
+                    f"pressure {self.p_relief / 1e6:.2f} MPa"
+                )
+            self.p1[i], self.p2[i] = p1, p2
+            self._v1[i], self._v2[i] = self.volumes(i, h[i])
+            self.spool[i] = 0.0
+            self.q1[i] = self.q2[i] = 0.0
+            self.force[i] = self.a1[i] * p1 - self.a2[i] * p2
+
+    # -- the per-step update (hot path) ----------------------------------------------------
+    def _orifice(self, p0: float, p_port: float, g: float) -> float:
+        """Backward-Euler pressure after flow through an orifice to ``p_port``.
+
+        Solves ``p = p0 + g f(p_port - p)`` exactly (g = dt K/V * k|x|, Pa^0.5).
+        """
+        d0 = p_port - p0
+        thr = self.dp_tr + g * self.sqrt_dp_tr
+        if d0 >= thr:
+            s = 2.0 * d0 / (g + math.sqrt(g * g + 4.0 * d0))
+            return p_port - s * s
+        if d0 <= -thr:
+            s = -2.0 * d0 / (g + math.sqrt(g * g - 4.0 * d0))
+            return p_port + s * s
+        return p_port - d0 / (1.0 + g / self.sqrt_dp_tr)
+
+    def step(self, command, h):
+        """Advance one step with valve ``command`` (3, [-1, 1]) at cylinder lengths ``h`` (3, m).
+
+        Returns the list of cylinder pressure forces [N] (positive extends).
+        """
+        dt, bulk, ps, pt = self.dt, self.bulk, self.ps, self.pt
+        plo, phi = self.p_vapour, self.p_relief
+        log, orifice = math.log, self._orifice
+        spool, p1s, p2s, q1s, q2s, force = self.spool, self.p1, self.p2, self.q1, self.q2, self.force
+        for i in range(3):
+            u = command[i]
+            u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+            x = spool[i] + self.spool_gain[i] * (u - spool[i])
+            spool[i] = x
+            hi = h[i]
+            v1 = self.a1[i] * (hi - self.z[i]) + self.v01[i]
+            v2 = self.a2[i] * (self.z[i] + self.stroke[i] - hi) + self.v02[i]
+            p1 = p1s[i] + bulk * log(self._v1[i] / v1)
+            p2 = p2s[i] + bulk * log(self._v2[i] / v2)
+            self._v1[i], self._v2[i] = v1, v2
+            xv = x * self.sign[i]
+            if xv != 0.0:
+                c1, c2 = dt * bulk / v1, dt * bulk / v2
+                kx = self.k[i] * (xv if xv > 0.0 else -xv)
+                if xv > 0.0:
+                    n1, n2 = orifice(p1, ps, c1 * kx), orifice(p2, pt, c2 * kx)
+                else:
+                    n1, n2 = orifice(p1, pt, c1 * kx), orifice(p2, ps, c2 * kx)
+                q1s[i], q2s[i] = (n1 - p1) / c1, (p2 - n2) / c2
+                p1, p2 = n1, n2
+            else:
+                q1s[i] = q2s[i] = 0.0
+            p1 = plo if p1 < plo else (phi if p1 > phi else p1)
+            p2 = plo if p2 < plo else (phi if p2 > phi else p2)
+            p1s[i], p2s[i] = p1, p2
+            force[i] = self.a1[i] * p1 - self.a2[i] * p2
+        return force

@@ -1,0 +1,137 @@
+"""Build the MuJoCo model of the attachment with the parameters applied.
+
+``models/excavator.xml`` holds the geometry and paper Table 1's inertial numbers; the link
+masses, inertias, centres of mass, the stroke limits, the cylinder friction, gravity, the time
+step and the payload are written into the spec from ``Params`` so an override reaches the
+physics. Link lengths and pins are the model's geometry: change them in the XML.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from . import JOINTS
+from .errors import UserError
+from .params import Params, default_params
+from .paths import models_dir
+
+PAYLOAD_BODY = "payload_mass"
+
+
+def scene_path() -> Path:
+    return models_dir() / "scene.xml"
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """Indices and geometry the simulator needs, read once from the compiled model."""
+
+    joint_qpos: tuple[int, int, int]
+    joint_dof: tuple[int, int, int]
+    tendon: tuple[int, int, int]
+    actuator: tuple[int, int, int]
+    tip_site: int
+    bucket_body: int
+    joint_range: np.ndarray  # (3, 2) rad
+    home_q: np.ndarray  # (3,) rad
+
+
+def build_spec(params: Params, path: str | Path | None = None) -> mujoco.MjSpec:
+    path = Path(path) if path is not None else scene_path()
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with the parser message
+        raise UserError(f"{path}: cannot load the model ({exc})") from None
+    pl = params.plant
+    spec.option.timestep = pl.timestep
+    spec.option.gravity = [0.0, 0.0, -pl.gravity]
+    for name in JOINTS:
+        jp = params.joint(name)
+        body = spec.body(name)
+        body.mass = jp.mass
+        body.inertia = [0.1 * jp.inertia, jp.inertia, jp.inertia]
+        body.ipos = [jp.com_distance * math.cos(jp.com_angle), 0.0, jp.com_distance * math.sin(jp.com_angle)]
+        ten = spec.tendon(f"{name}_cyl")
+        ten.range = [jp.closed_length, jp.closed_length + jp.stroke]
+        ten.damping = [pl.viscous_friction, 0.0, 0.0]  # linear term only
+    if pl.payload_kg > 0:
+        site = spec.site("payload")
+        # a compact lump of soil: a 0.6 m cube's inertia about its own centre
+        i0 = pl.payload_kg * 0.6**2 / 6
+        spec.body("bucket").add_body(name=PAYLOAD_BODY, pos=list(site.pos), mass=pl.payload_kg, inertia=[i0, i0, i0])
+    return spec
+
+
+def _link_length(m: mujoco.MjModel, name: str) -> float:
+    child = {"boom": "arm", "arm": "bucket"}.get(name)
+    if child is not None:
+        return float(np.linalg.norm(m.body_pos[m.body(child).id]))
+    return float(np.linalg.norm(m.site_pos[m.site("tip").id]))
+
+
+def tendon_jacobian(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+    """Dense (ntendon, nv) tendon Jacobian dh/dq from MuJoCo's sparse ``ten_J``."""
+    dense = np.zeros((m.ntendon, m.nv))
+    mujoco.mju_sparse2dense(dense, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    return dense
+
+
+def check_geometry(m: mujoco.MjModel, params: Params) -> None:
+    """Every stroke must reach its joint's whole range; link lengths must match the model."""
+    d = mujoco.MjData(m)
+    for i, name in enumerate(JOINTS):
+        jp = params.joint(name)
+        L = _link_length(m, name)
+        if abs(L - jp.length) > 1e-6:
+            raise UserError(
+                f"{name}.length: {jp.length} m differs from the model's {L:.6f} m "
+                "(link lengths are the model's geometry: edit models/excavator.xml)"
+            )
+        lo, hi = m.jnt_range[m.joint(name).id]
+        lengths = []
+        for q in np.linspace(lo, hi, 41):
+            d.qpos[m.joint(name).qposadr[0]] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_tendon(m, d)
+            lengths.append(d.ten_length[m.tendon(f"{name}_cyl").id])
+        d.qpos[:] = 0
+        hmin, hmax = min(lengths), max(lengths)
+        tol = 1e-3  # m: pins are given to 1 um, the stroke to 1 mm
+        if hmin < jp.closed_length - tol:
+            raise UserError(
+                f"{name}.closed_length: {jp.closed_length} m is longer than the cylinder at the end of the "
+                f"joint range ({hmin:.4f} m); the joint could not reach its range"
+            )
+        if hmax > jp.closed_length + jp.stroke + tol:
+            raise UserError(
+                f"{name}.stroke: {jp.stroke} m cannot reach the joint range "
+                f"(needs {hmax - jp.closed_length:.4f} m from the closed length {jp.closed_length} m)"
+            )
+
+
+def load_model(params: Params | None = None, path: str | Path | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
+    """Compile the scene with ``params`` applied and return it with its indices."""
+    params = params or default_params()
+    spec = build_spec(params, path)
+    try:
+        m = spec.compile()
+    except Exception as exc:
+        raise UserError(f"model: cannot compile with these parameters ({exc})") from None
+    check_geometry(m, params)
+    key = m.key("home").id
+    info = ModelInfo(
+        joint_qpos=tuple(int(m.joint(n).qposadr[0]) for n in JOINTS),
+        joint_dof=tuple(int(m.joint(n).dofadr[0]) for n in JOINTS),
+        tendon=tuple(m.tendon(f"{n}_cyl").id for n in JOINTS),
+        actuator=tuple(m.actuator(f"{n}_cyl").id for n in JOINTS),
+        tip_site=m.site("tip").id,
+        bucket_body=m.body("bucket").id,
+        joint_range=np.array([m.jnt_range[m.joint(n).id] for n in JOINTS]),
+        home_q=np.array(m.key_qpos[key][[int(m.joint(n).qposadr[0]) for n in JOINTS]]),
+    )
+    return m, info

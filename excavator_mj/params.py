@@ -1,0 +1,211 @@
+"""Plant parameters: paper Table 1 plus every assumption the paper leaves open (DESIGN 2.2).
+
+All values are SI (angles in radians). Every field carries its unit and source in its metadata;
+``describe()`` prints the table. Parameters load from TOML and take dotted overrides
+(``plant.supply_pressure``, ``boom.head_area``, ...). Angles may be given in degrees at the
+user's edge with a ``_deg`` suffix (``boom.com_angle_deg = 10.8``).
+
+Validation (``validate``) names the offending field. Geometric consistency of the strokes with
+the joint ranges needs the MuJoCo model and is checked in ``excavator_mj.model``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from . import JOINTS
+from .errors import UserError
+
+
+def _p(default, unit, source, *, positive=True, lo=None, hi=None):
+    return field(default=default, metadata=dict(unit=unit, source=source, positive=positive, lo=lo, hi=hi))
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Hydraulic supply, oil and simulation settings shared by the three cylinders."""
+
+    supply_pressure: float = _p(10e6, "Pa", "paper Table 1 (P_s)")
+    tank_pressure: float = _p(0.0, "Pa", "paper eq. 1 (gauge, tank at 0)", positive=False)
+    relief_pressure: float = _p(14e6, "Pa", "assumed: port relief 40 % above P_s, guards overrunning loads")
+    vapour_pressure: float = _p(-0.09e6, "Pa", "assumed: cavitation floor, 0.1 bar absolute (gauge)", positive=False)
+    bulk_modulus: float = _p(1.7e9, "Pa", "paper Table 1 (K_m; exponent lost in print, 1.7 GPa mineral oil)")
+    density: float = _p(900.0, "kg/m^3", "paper Table 1 (rho)")
+    discharge_coefficient: float = _p(0.7, "-", "paper Table 1 (c_d)", hi=1.0)
+    viscous_friction: float = _p(5000.0, "N s/m", "paper Table 1 (D), per cylinder")
+    laminar_transition_pressure: float = _p(
+        1e5, "Pa", "assumed: orifice flow linear below this pressure drop (regularises sqrt at 0)"
+    )
+    payload_kg: float = _p(0.0, "kg", "assumed: no load in the bucket by default", positive=False, lo=0.0)
+    gravity: float = _p(9.81, "m/s^2", "standard gravity")
+    timestep: float = _p(1e-3, "s", "chosen: 1 ms physics step (convergence test in tests/test_plant.py)", hi=0.01)
+
+
+@dataclass(frozen=True)
+class JointParams:
+    """One joint: its link (paper Table 1) and its cylinder and valve."""
+
+    mass: float = _p(1.0, "kg", "paper Table 1 (m)")
+    inertia: float = _p(1.0, "kg m^2", "paper Table 1 (I, read as about the centre of mass)")
+    length: float = _p(1.0, "m", "paper Table 1 (L)")
+    com_distance: float = _p(1.0, "m", "paper Table 1 (l)")
+    com_angle: float = _p(0.0, "rad", "paper Table 1 (delta)", positive=False, lo=-math.pi, hi=math.pi)
+    head_area: float = _p(1.0, "m^2", "paper Table 1 (A_1)")
+    rod_area: float = _p(1.0, "m^2", "paper Table 1 (A_2)")
+    closed_length: float = _p(1.0, "m", "paper Table 1 (z)")
+    stroke: float = _p(1.0, "m", "assumed: covers the joint range (models/README.md)")
+    dead_volume_head: float = _p(1e-3, "m^3", "assumed: hose + cylinder-end volume, head side")
+    dead_volume_rod: float = _p(1e-3, "m^3", "assumed: hose + cylinder-end volume, rod side")
+    orifice_width: float = _p(0.02, "m", "assumed: valve area gradient w (calibrated, tools/calibrate.py)")
+    max_spool_stroke: float = _p(0.008, "m", "assumed: spool travel at command 1")
+    spool_time_constant: float = _p(0.05, "s", "assumed: first-order spool lag (calibrated)")
+
+
+_TABLE1 = {
+    # mass, inertia, L, l, delta[deg], A1, A2, z
+    "boom": (1260.0, 3.1e4, 5.64, 3.09, 10.8, 0.03, 0.015, 1.88),
+    "arm": (638.0, 2.6e3, 3.03, 0.89, 14.4, 0.02, 0.01, 1.97),
+    "bucket": (562.0, 6.8e2, 1.29, 0.72, 30.0, 0.017, 0.0085, 1.62),
+}
+# stroke (tools/pin_geometry.py), dead volumes head/rod, w, x_max, spool tau
+_ASSUMED = {
+    "boom": (1.316, 2.0e-3, 1.5e-3, 0.0163, 0.008, 0.067),
+    "arm": (1.438, 1.5e-3, 1.2e-3, 0.0150, 0.008, 0.10),
+    "bucket": (1.134, 1.0e-3, 0.8e-3, 0.0100, 0.008, 0.030),
+}
+
+
+def _joint_defaults(name: str) -> JointParams:
+    m, inertia, L, l, delta, a1, a2, z = _TABLE1[name]
+    stroke, v1, v2, w, xmax, tau = _ASSUMED[name]
+    return JointParams(
+        mass=m, inertia=inertia, length=L, com_distance=l, com_angle=math.radians(delta),
+        head_area=a1, rod_area=a2, closed_length=z, stroke=stroke,
+        dead_volume_head=v1, dead_volume_rod=v2,
+        orifice_width=w, max_spool_stroke=xmax, spool_time_constant=tau,
+    )
+
+
+@dataclass(frozen=True)
+class Params:
+    plant: PlantParams = field(default_factory=PlantParams)
+    boom: JointParams = field(default_factory=lambda: _joint_defaults("boom"))
+    arm: JointParams = field(default_factory=lambda: _joint_defaults("arm"))
+    bucket: JointParams = field(default_factory=lambda: _joint_defaults("bucket"))
+
+    def joint(self, name: str) -> JointParams:
+        return getattr(self, name)
+
+    @property
+    def joints(self) -> tuple[JointParams, JointParams, JointParams]:
+        return (self.boom, self.arm, self.bucket)
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        return {sec.name: dataclasses.asdict(getattr(self, sec.name)) for sec in fields(self)}
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Params":
+        return apply_overrides(self, overrides)
+
+
+def default_params() -> Params:
+    return Params()
+
+
+SECTIONS = ("plant",) + JOINTS
+
+
+def _section_type(section: str):
+    return PlantParams if section == "plant" else JointParams
+
+
+def _coerce(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{key}: expected a number, got {value!r}")
+    return float(value)
+
+
+def apply_overrides(params: Params, overrides: dict[str, Any]) -> Params:
+    """Return a copy with dotted-key overrides applied (``{"plant.payload_kg": 300}``), validated."""
+    changes: dict[str, dict[str, float]] = {}
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if len(parts) != 2 or parts[0] not in SECTIONS:
+            raise UserError(f"{key}: unknown parameter (sections: {', '.join(SECTIONS)}; e.g. plant.supply_pressure)")
+        section, name = parts
+        scale = 1.0
+        if name.endswith("_deg"):
+            name, scale = name[:-4], math.pi / 180
+        valid = {f.name for f in fields(_section_type(section))}
+        if name not in valid:
+            raise UserError(f"{key}: unknown parameter in [{section}] (known: {', '.join(sorted(valid))})")
+        changes.setdefault(section, {})[name] = _coerce(key, value) * scale
+    new = dataclasses.replace(
+        params, **{s: dataclasses.replace(getattr(params, s), **c) for s, c in changes.items()}
+    )
+    validate(new)
+    return new
+
+
+def validate(params: Params) -> None:
+    """Raise ``UserError`` naming the first field that is not physical."""
+    for section in SECTIONS:
+        obj = getattr(params, section)
+        for f in fields(obj):
+            v = getattr(obj, f.name)
+            key = f"{section}.{f.name}"
+            if not math.isfinite(v):
+                raise UserError(f"{key}: must be a finite number [{f.metadata['unit']}], got {v}")
+            md = f.metadata
+            if md["positive"] and v <= 0:
+                raise UserError(f"{key}: must be > 0 [{md['unit']}], got {v}")
+            if md["lo"] is not None and v < md["lo"]:
+                raise UserError(f"{key}: must be >= {md['lo']} [{md['unit']}], got {v}")
+            if md["hi"] is not None and v > md["hi"]:
+                raise UserError(f"{key}: must be <= {md['hi']} [{md['unit']}], got {v}")
+    pl = params.plant
+    if not pl.vapour_pressure <= pl.tank_pressure < pl.supply_pressure <= pl.relief_pressure:
+        raise UserError(
+            "plant: pressures must satisfy vapour_pressure <= tank_pressure < supply_pressure <= relief_pressure"
+        )
+    for name in JOINTS:
+        j = params.joint(name)
+        if j.rod_area >= j.head_area:
+            raise UserError(f"{name}.rod_area: must be smaller than {name}.head_area ({j.head_area} m^2)")
+        if j.com_distance > 2 * j.length:
+            raise UserError(f"{name}.com_distance: {j.com_distance} m is implausible for a {j.length} m link")
+
+
+def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Params:
+    """Defaults, then a TOML file's tables (``[plant]``, ``[boom]``, ...), then ``overrides``."""
+    params = default_params()
+    flat: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise UserError(f"{path}: parameter file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise UserError(f"{path}: invalid TOML ({exc})") from None
+        for section, table in data.items():
+            if not isinstance(table, dict):
+                raise UserError(f"{path}: '{section}' must be a table like [plant] or [boom]")
+            for name, value in table.items():
+                flat[f"{section}.{name}"] = value
+    flat.update(overrides or {})
+    return apply_overrides(params, flat) if flat else params
+
+
+def describe(params: Params) -> str:
+    """A text table of every parameter with unit and source."""
+    lines = []
+    for section in SECTIONS:
+        obj = getattr(params, section)
+        for f in fields(obj):
+            lines.append(f"{section}.{f.name:28s} {getattr(obj, f.name):<12.6g} {f.metadata['unit']:8s} {f.metadata['source']}")
+    return "\n".join(lines)

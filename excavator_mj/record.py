@@ -1,0 +1,77 @@
+"""The run record: named numpy arrays with units, saved as ``.npz`` (public format, docs/record.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+from .fileio import atomic_path
+
+#: name -> (columns, unit, meaning). Columns 3 are boom, arm, bucket; 2 are x, z.
+FIELDS = {
+    "t": (1, "s", "simulation time"),
+    "q": (3, "rad", "joint angles"),
+    "qd": (3, "rad/s", "joint angular velocities"),
+    "tip": (2, "m", "bucket tip position x, z"),
+    "h": (3, "m", "cylinder lengths (pin to pin)"),
+    "hd": (3, "m/s", "cylinder extension speeds"),
+    "p1": (3, "Pa", "head-side chamber pressures"),
+    "p2": (3, "Pa", "rod-side chamber pressures"),
+    "force": (3, "N", "cylinder forces A1 p1 - A2 p2 - D hd (positive extends)"),
+    "spool": (3, "1", "spool positions, normalised, command sign convention"),
+    "command": (3, "1", "valve commands as given, normalised [-1, 1]"),
+    "f_ext": (2, "N", "external force at the tip, x, z"),
+    "q1": (3, "m^3/s", "valve flow into the head chamber"),
+    "q2": (3, "m^3/s", "valve flow out of the rod chamber"),
+    "ref": (3, "rad", "controller reference angles (NaN in open loop)"),
+    "dhat": (3, "1", "disturbance-observer estimates (NaN without a DOB)"),
+}
+COLUMNS = [(name, n) for name, (n, _, _) in FIELDS.items()]
+WIDTH = sum(n for _, n in COLUMNS)
+
+
+class Record(dict):
+    """A dict of arrays (``rec["q"]`` is N x 3) plus ``meta`` (JSON-able dict)."""
+
+    def __init__(self, arrays=None, meta=None):
+        super().__init__(arrays or {})
+        self.meta = dict(meta or {})
+
+    @classmethod
+    def from_rows(cls, rows, meta=None) -> "Record":
+        table = np.asarray(rows, dtype=float).reshape(-1, WIDTH)
+        arrays, col = {}, 0
+        for name, n in COLUMNS:
+            block = table[:, col : col + n]
+            arrays[name] = block[:, 0].copy() if n == 1 else block.copy()
+            col += n
+        return cls(arrays, meta)
+
+    @property
+    def n_samples(self) -> int:
+        return len(self["t"]) if "t" in self else 0
+
+    @property
+    def fields(self):
+        return list(self.keys())
+
+    def save(self, path: str | Path) -> None:
+        """Atomic ``.npz``: arrays by name, ``meta`` as JSON text."""
+        with atomic_path(path, suffix=".npz") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, meta=np.array(json.dumps(self.meta, sort_keys=True)), **dict(self.items()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Record":
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                arrays = {k: npz[k] for k in npz.files if k != "meta"}
+                meta = json.loads(str(npz["meta"])) if "meta" in npz.files else {}
+        except FileNotFoundError:
+            raise UserError(f"{path}: record file not found") from None
+        except (ValueError, OSError) as exc:
+            raise UserError(f"{path}: not a run record ({exc})") from None
+        return cls(arrays, meta)
