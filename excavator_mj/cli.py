@@ -23,11 +23,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="excavator-mj", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="excavator-mj",
+        description="Hydraulic excavator simulator: MuJoCo multibody, Python hydraulics, identification, H-infinity DOB control.",
+    )
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"excavator-mj {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="subcommand", metavar="COMMAND", parser_class=_Parser)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         mod = importlib.import_module(module)
@@ -45,7 +48,7 @@ def main(argv=None) -> int:
     try:
         return int(args._run(args) or 0)
     except UserError as exc:
-        sys.stderr.write(f"excavator-mj {args.command}: error: {exc}\n")
+        sys.stderr.write(f"excavator-mj {args.subcommand}: error: {exc}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("excavator-mj: interrupted\n")

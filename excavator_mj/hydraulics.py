@@ -20,6 +20,9 @@ Numerical treatment of the stiff pressure equations (docs/plant.md), per physics
    in sqrt(dp) on each branch), unconditionally stable however small V or dp get;
 3. a perfect relief valve and the cavitation floor: ``p`` clipped to [p_vapour, p_relief].
 
+The spool follows its exact first-order-lag discretisation and snaps onto the command once
+within 1e-9, so a closed valve seals the chambers exactly.
+
 The command sign convention is the joint's: +1 drives the joint toward positive angle; the
 valve sign (``+1`` when extending the cylinder raises the angle) is applied inside.
 """
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import math
 
+from . import JOINTS
 from .params import Params
 
 
@@ -61,6 +65,12 @@ class HydraulicCylinders:
         self.force = [0.0, 0.0, 0.0]
         self._v1 = [1.0, 1.0, 1.0]
         self._v2 = [1.0, 1.0, 1.0]
+        # per-cylinder constants, unpacked in one go in the hot loop
+        self._consts = [
+            (self.a1[i], self.a2[i], self.z[i], self.z[i] + self.stroke[i], self.v01[i], self.v02[i],
+             self.k[i], self.spool_gain[i], self.sign[i])
+            for i in range(3)
+        ]
 
     # -- volumes and statics -------------------------------------------------------------
     def volumes(self, i: int, h: float) -> tuple[float, float]:
@@ -91,7 +101,7 @@ class HydraulicCylinders:
             p1, p2 = self.holding_pressures(i, force[i])
             if max(p1, p2) > self.p_relief:
                 raise ValueError(
-                    f"cylinder {i}: holding {force[i]:.0f} N needs {max(p1, p2) / 1e6:.2f} MPa, above the relief "
+                    f"{JOINTS[i]} cylinder: holding {force[i]:.0f} N needs {max(p1, p2) / 1e6:.2f} MPa, above the relief "
                     f"pressure {self.p_relief / 1e6:.2f} MPa"
                 )
             self.p1[i], self.p2[i] = p1, p2
@@ -121,28 +131,33 @@ class HydraulicCylinders:
 
         Returns the list of cylinder pressure forces [N] (positive extends).
         """
-        dt, bulk, ps, pt = self.dt, self.bulk, self.ps, self.pt
+        dt_bulk, bulk, ps, pt = self.dt * self.bulk, self.bulk, self.ps, self.pt
         plo, phi = self.p_vapour, self.p_relief
         log, orifice = math.log, self._orifice
         spool, p1s, p2s, q1s, q2s, force = self.spool, self.p1, self.p2, self.q1, self.q2, self.force
-        for i in range(3):
+        vol1, vol2 = self._v1, self._v2
+        for i, (a1, a2, z, zs, v01, v02, k, gain, sign) in enumerate(self._consts):
             u = command[i]
             u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
-            x = spool[i] + self.spool_gain[i] * (u - spool[i])
+            x = spool[i]
+            x += gain * (u - x)
+            if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
+                x = u
             spool[i] = x
             hi = h[i]
-            v1 = self.a1[i] * (hi - self.z[i]) + self.v01[i]
-            v2 = self.a2[i] * (self.z[i] + self.stroke[i] - hi) + self.v02[i]
-            p1 = p1s[i] + bulk * log(self._v1[i] / v1)
-            p2 = p2s[i] + bulk * log(self._v2[i] / v2)
-            self._v1[i], self._v2[i] = v1, v2
-            xv = x * self.sign[i]
+            v1 = a1 * (hi - z) + v01
+            v2 = a2 * (zs - hi) + v02
+            p1 = p1s[i] + bulk * log(vol1[i] / v1)
+            p2 = p2s[i] + bulk * log(vol2[i] / v2)
+            vol1[i], vol2[i] = v1, v2
+            xv = x * sign
             if xv != 0.0:
-                c1, c2 = dt * bulk / v1, dt * bulk / v2
-                kx = self.k[i] * (xv if xv > 0.0 else -xv)
+                c1, c2 = dt_bulk / v1, dt_bulk / v2
                 if xv > 0.0:
+                    kx = k * xv
                     n1, n2 = orifice(p1, ps, c1 * kx), orifice(p2, pt, c2 * kx)
                 else:
+                    kx = -k * xv
                     n1, n2 = orifice(p1, pt, c1 * kx), orifice(p2, ps, c2 * kx)
                 q1s[i], q2s[i] = (n1 - p1) / c1, (p2 - n2) / c2
                 p1, p2 = n1, n2
@@ -151,5 +166,5 @@ class HydraulicCylinders:
             p1 = plo if p1 < plo else (phi if p1 > phi else p1)
             p2 = plo if p2 < plo else (phi if p2 > phi else p2)
             p1s[i], p2s[i] = p1, p2
-            force[i] = self.a1[i] * p1 - self.a2[i] * p2
+            force[i] = a1 * p1 - a2 * p2
         return force

@@ -59,6 +59,7 @@ def build_spec(params: Params, path: str | Path | None = None) -> mujoco.MjSpec:
         ten = spec.tendon(f"{name}_cyl")
         ten.range = [jp.closed_length, jp.closed_length + jp.stroke]
         ten.damping = [pl.viscous_friction, 0.0, 0.0]  # linear term only
+        ten.frictionloss = jp.seal_friction
     if pl.payload_kg > 0:
         site = spec.site("payload")
         # a compact lump of soil: a 0.6 m cube's inertia about its own centre

@@ -64,6 +64,10 @@ class JointParams:
     orifice_width: float = _p(0.02, "m", "assumed: valve area gradient w (calibrated, tools/calibrate.py)")
     max_spool_stroke: float = _p(0.008, "m", "assumed: spool travel at command 1")
     spool_time_constant: float = _p(0.05, "s", "assumed: first-order spool lag (calibrated)")
+    seal_friction: float = _p(
+        1000.0, "N", "assumed: Coulomb seal friction, ~1 % of the stall force A1 P_s (0 = the paper's viscous-only model)",
+        positive=False, lo=0.0,
+    )
 
 
 _TABLE1 = {
@@ -88,6 +92,7 @@ def _joint_defaults(name: str) -> JointParams:
         head_area=a1, rod_area=a2, closed_length=z, stroke=stroke,
         dead_volume_head=v1, dead_volume_rod=v2,
         orifice_width=w, max_spool_stroke=xmax, spool_time_constant=tau,
+        seal_friction=round(0.01 * a1 * 10e6, 1),
     )
 
 

@@ -142,7 +142,7 @@ class Simulator:
         damping = self.params.plant.viscous_friction
         rows = []
         append = rows.append
-        u = list(_ZERO3)
+        u = _ZERO3
         ref, dhat = _NAN3, _NAN3
         fx = fz = 0.0
         bad_qacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
@@ -158,11 +158,11 @@ class Simulator:
                 tip = tip_xpos.tolist()
                 if controller is not None:
                     if i % ratio == 0:
-                        u = list(controller.step(t, np.array(q), np.array(qd), np.array(hyd.p1), np.array(hyd.p2)))
+                        u = controller.step(t, np.array(q), np.array(qd), np.array(hyd.p1), np.array(hyd.p2))
                         ref = getattr(controller, "ref", _NAN3)
                         dhat = getattr(controller, "dhat", _NAN3)
                 else:
-                    u = list(command(t))
+                    u = command(t)
                 force = hyd.step(u, h)
                 ctrl[0], ctrl[1], ctrl[2] = force
                 if f_ext is not None:
@@ -177,8 +177,7 @@ class Simulator:
                     xfrc[0], xfrc[2] = fx, fz
                     xfrc[4] = (tip[2] - c[2]) * fx - (tip[0] - c[0]) * fz
                 p1, p2 = hyd.p1, hyd.p2
-                append((t, *q, *qd, tip[0], tip[2], *h, *hd, *p1, *p2,
-                        force[0] - damping * hd[0], force[1] - damping * hd[1], force[2] - damping * hd[2],
+                append((t, *q, *qd, tip[0], tip[2], *h, *hd, *p1, *p2, *force,
                         *hyd.spool, *u, fx, fz, *hyd.q1, *hyd.q2, *ref, *dhat))
                 if i == n:
                     break
@@ -189,6 +188,7 @@ class Simulator:
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             status = f"hydraulics left the physical envelope at t = {i * dt:.3f} s ({exc})"
         record = Record.from_rows(rows, self._meta(meta, q0, controller))
+        record["force"] -= damping * record["hd"]  # eq. 4: F = A1 p1 - A2 p2 - D dh/dt
         if status:
             record.meta["status"] = status
             raise SimulationDiverged(status, record)

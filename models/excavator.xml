@@ -43,7 +43,7 @@
       <site name="boom_cyl_a" pos="0.318281 0 -0.874469"/>
 
       <body name="boom">
-        <inertial pos="3.035295 0 0.578957" mass="1260" diaginertia="3100 31000 31000"/>
+        <inertial pos="3.035268 0 0.579008" mass="1260" diaginertia="3100 31000 31000"/>
         <joint name="boom" range="-0.523599 1.047198"/>
         <geom name="boom_heel" class="steel" fromto="0 0 0 2.6 0 0.75" size="0.22"/>
         <geom name="boom_nose" class="steel" fromto="2.6 0 0.75 5.64 0 0" size="0.2"/>
@@ -51,7 +51,7 @@
         <site name="arm_cyl_a" pos="3.047154 0 0.694751"/>
 
         <body name="arm" pos="5.64 0 0">
-          <inertial pos="0.861968 0 0.221313" mass="638" diaginertia="260 2600 2600"/>
+          <inertial pos="0.862039 0 0.221334" mass="638" diaginertia="260 2600 2600"/>
           <joint name="arm" range="-2.617994 -0.698132"/>
           <geom name="arm_link" class="steel" fromto="-0.879270 0 0.076926 3.03 0 0" size="0.16"/>
           <site name="arm_cyl_b" pos="-0.879270 0 0.076926"/>
@@ -95,6 +95,6 @@
   </actuator>
 
   <keyframe>
-    <key name="home" qpos="0.349066 -1.570796 -0.523599"/>
+    <key name="home" qpos="0.523599 -1.658063 -0.698132"/>
   </keyframe>
 </mujoco>
