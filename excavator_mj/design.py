@@ -1,0 +1,259 @@
+"""Controller designs as data: load and validate ``control/*.toml`` into per-joint designs.
+
+A design file holds, per joint (boom, arm, bucket), the nominal plant ``P_n`` (paper eqs. 9-11,
+or the models of ``control/identified.toml``), the H∞ weights ``W1``, ``W2`` (eq. 23), the P
+gain, and the classical-DOB settings; plus the controller rate and the γ margin. Every transfer
+function is ``{num = [...], den = [...]}``, coefficients in descending powers of s.
+See ``control/paper.toml`` for the annotated format and docs/control.md for the meaning.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import control
+import numpy as np
+
+from . import JOINTS
+from .errors import UserError
+from .paths import resolve_control_file
+
+__all__ = ["JointDesign", "Design", "load_design", "parse_design", "tf_from_table"]
+
+_TOP_KEYS = {"name", "description", "rate_hz", "gamma_margin", "plants", "weights", "classical_dob", *JOINTS}
+_JOINT_KEYS = {"kp", "plant", "W1", "W2", "classical_dob"}
+_WEIGHT_KEYS = {"W1", "W2"}
+_CDOB_KEYS = {"bandwidth_rad_s", "order"}
+
+
+@dataclass(frozen=True)
+class JointDesign:
+    """One joint's design. Units: angle rad, command normalised [-1, 1], s."""
+
+    joint: str
+    plant: control.TransferFunction  # P_n(s): valve command -> joint angle [rad per unit]
+    W1: control.TransferFunction  # performance weight on the (disturbed) output, eq. 22-23
+    W2: control.TransferFunction  # weight on the control effort, eq. 22-23
+    kp: float  # P gain [unit command per rad]
+    classical_bandwidth: float  # classical DOB J = 1/(s/bandwidth + 1)^order [rad/s]
+    classical_order: int
+    source: str = ""  # where the plant came from (file and table)
+
+
+@dataclass(frozen=True)
+class Design:
+    name: str
+    description: str
+    path: str
+    rate_hz: float
+    gamma_margin: float
+    plants: str  # "inline" or the file the nominal plants came from
+    joints: dict = field(default_factory=dict)  # joint -> JointDesign
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def __getitem__(self, joint: str) -> JointDesign:
+        return self.joints[joint]
+
+
+def _fail(where: str, msg: str):
+    raise UserError(f"{where}: {msg}")
+
+
+def _number(value, where: str, *, positive=False, integer=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(where, f"expected a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        _fail(where, f"must be finite, got {value!r}")
+    if integer and (not float(value).is_integer()):
+        _fail(where, f"must be an integer, got {value!r}")
+    if positive and value <= 0:
+        _fail(where, f"must be > 0, got {value!r}")
+    return float(value)
+
+
+def _coeffs(value, where: str) -> np.ndarray:
+    if not isinstance(value, list) or not value:
+        _fail(where, "expected a non-empty list of numbers (descending powers of s)")
+    out = [_number(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    return np.array(out, dtype=float)
+
+
+def tf_from_table(table, where: str, *, strictly_proper=False, biproper=False, stable=True,
+                  allow_origin_pole=False) -> control.TransferFunction:
+    """``{num = [...], den = [...]}`` -> SISO TransferFunction, validated (errors name ``where``)."""
+    if not isinstance(table, dict):
+        _fail(where, "expected a table {num = [...], den = [...]}")
+    unknown = set(table) - {"num", "den"}
+    if unknown:
+        _fail(where, f"unknown key(s) {sorted(unknown)}; expected num, den")
+    for k in ("num", "den"):
+        if k not in table:
+            _fail(where, f"missing '{k}'")
+    num = _coeffs(table["num"], f"{where}.num")
+    den = _coeffs(table["den"], f"{where}.den")
+    nz = np.flatnonzero(num)
+    if nz.size == 0:
+        _fail(f"{where}.num", "all coefficients are zero")
+    num = num[nz[0]:]
+    if den[0] == 0:
+        _fail(f"{where}.den", "leading coefficient is zero (drop it or fix the polynomial)")
+    dn, dd = num.size - 1, den.size - 1
+    if dn > dd:
+        _fail(where, f"improper: numerator degree {dn} > denominator degree {dd}")
+    if strictly_proper and dn == dd:
+        _fail(where, "must be strictly proper (numerator degree < denominator degree)")
+    if biproper and dn != dd:
+        _fail(where, f"must be biproper (numerator degree = denominator degree), got {dn} < {dd}")
+    if dd > 0:
+        poles = np.roots(den)
+        scale = max(1.0, float(np.max(np.abs(poles))))
+        origin = np.abs(poles) <= 1e-12 * scale
+        unstable = poles.real >= -1e-12 * scale
+        if allow_origin_pole and np.count_nonzero(origin) == 1:
+            unstable &= ~origin
+        if stable and np.any(unstable):
+            p = poles[np.argmax(poles.real)]
+            what = "nominal plant" if allow_origin_pole else "transfer function"
+            hint = (
+                " (the stable-plant Youla form of the DOB, K = -J P_n^-1/(1-J), needs a stable P_n;"
+                " a single pole at s = 0 is accepted)"
+                if allow_origin_pole
+                else " (weights must be stable, W in RH-infinity)"
+            )
+            _fail(where, f"unstable {what}: pole at s = {p:.6g}{hint}")
+    return control.tf(num.tolist(), den.tolist(), 0)
+
+
+def _classical(table, where, default):
+    bw, order = default
+    if table is None:
+        return bw, order
+    if not isinstance(table, dict):
+        _fail(where, "expected a table {bandwidth_rad_s = ..., order = ...}")
+    unknown = set(table) - _CDOB_KEYS
+    if unknown:
+        _fail(where, f"unknown key(s) {sorted(unknown)}; expected {sorted(_CDOB_KEYS)}")
+    if "bandwidth_rad_s" in table:
+        bw = _number(table["bandwidth_rad_s"], f"{where}.bandwidth_rad_s", positive=True)
+    if "order" in table:
+        order = int(_number(table["order"], f"{where}.order", positive=True, integer=True))
+    return bw, order
+
+
+def _load_plants(ref: str, origin: str, where: str) -> dict:
+    path = resolve_control_file(ref)
+    if not path.is_file():
+        _fail(where, f"plant file '{ref}' not found (looked in the working directory and control/)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        _fail(str(path), f"cannot read TOML: {exc}")
+    out = {}
+    for j in JOINTS:
+        t = data.get(j)
+        if not isinstance(t, dict):
+            _fail(f"{path.name}: {j}", "missing joint table [" + j + "] with num, den")
+        out[j] = (
+            tf_from_table({"num": t.get("num"), "den": t.get("den")}, f"{path.name}: {j}",
+                          strictly_proper=True, allow_origin_pole=True),
+            f"{path.name}:[{j}]",
+        )
+    return out
+
+
+def parse_design(data: dict, source: str = "<design>") -> Design:
+    """Validate a parsed design TOML (a dict) into a :class:`Design`."""
+    src = Path(source).name
+    if not isinstance(data, dict):
+        _fail(src, "expected a TOML table at top level")
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        _fail(f"{src}: {sorted(unknown)[0]}", f"unknown key; expected one of {sorted(_TOP_KEYS)}")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        _fail(f"{src}: name", "expected a string")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        _fail(f"{src}: description", "expected a string")
+    rate = _number(data.get("rate_hz", 1000.0), f"{src}: rate_hz", positive=True)
+    margin = _number(data.get("gamma_margin", 1.05), f"{src}: gamma_margin")
+    if margin <= 1.0:
+        _fail(f"{src}: gamma_margin", f"must be > 1 (γ used = margin × γ_opt; γ_opt itself is not attainable), got {margin}")
+    plants = data.get("plants", "inline")
+    if not isinstance(plants, str):
+        _fail(f"{src}: plants", "expected \"inline\" or a file name such as \"identified.toml\"")
+    weights = data.get("weights", {})
+    if not isinstance(weights, dict):
+        _fail(f"{src}: weights", "expected a table with W1, W2")
+    unknown = set(weights) - _WEIGHT_KEYS
+    if unknown:
+        _fail(f"{src}: weights.{sorted(unknown)[0]}", "unknown key; expected W1, W2")
+    cdob_default = _classical(data.get("classical_dob"), f"{src}: classical_dob", (None, None))
+    external = _load_plants(plants, src, f"{src}: plants") if plants != "inline" else None
+    joints = {}
+    for j in JOINTS:
+        t = data.get(j)
+        where = f"{src}: {j}"
+        if not isinstance(t, dict):
+            _fail(where, f"missing joint table [{j}]")
+        unknown = set(t) - _JOINT_KEYS
+        if unknown:
+            _fail(f"{where}.{sorted(unknown)[0]}", f"unknown key; expected one of {sorted(_JOINT_KEYS)}")
+        if "kp" not in t:
+            _fail(f"{where}.kp", "missing P gain [command per rad]")
+        kp = _number(t["kp"], f"{where}.kp", positive=True)
+        if external is not None:
+            if "plant" in t:
+                _fail(f"{where}.plant", f"given inline but plants = \"{plants}\"; remove one")
+            plant, psrc = external[j]
+        else:
+            if "plant" not in t:
+                _fail(f"{where}.plant", "missing nominal plant {num = [...], den = [...]} (or set plants = \"identified.toml\")")
+            plant = tf_from_table(t["plant"], f"{where}.plant", strictly_proper=True, allow_origin_pole=True)
+            psrc = f"{src}:[{j}.plant]"
+        w = {}
+        for wname in ("W1", "W2"):
+            if wname in t:
+                tab, wwhere = t[wname], f"{where}.{wname}"
+            elif wname in weights:
+                tab, wwhere = weights[wname], f"{src}: weights.{wname}"
+            else:
+                _fail(f"{where}.{wname}", f"missing weight (give [{j}.{wname}] or weights.{wname})")
+            w[wname] = tf_from_table(tab, wwhere, biproper=(wname == "W2"))
+        bw, order = _classical(t.get("classical_dob"), f"{where}.classical_dob", cdob_default)
+        if bw is None or order is None:
+            _fail(f"{where}.classical_dob", "missing bandwidth_rad_s / order (give classical_dob at top level or per joint)")
+        num = np.trim_zeros(np.atleast_1d(np.squeeze(plant.num[0][0])), "f")
+        reldeg = len(np.atleast_1d(np.squeeze(plant.den[0][0]))) - len(num)
+        if order < reldeg:
+            _fail(f"{where}.classical_dob.order", f"{order} < relative degree {reldeg} of P_n: Q = J/P_n would be improper")
+        zeros = np.roots(num) if num.size > 1 else np.zeros(0)
+        if zeros.size and np.any(zeros.real >= 0):
+            _fail(f"{where}.plant", f"non-minimum-phase nominal plant (zero at {zeros[np.argmax(zeros.real)]:.4g}): "
+                  "P_n^-1 (classical DOB, feed-forward) would be unstable")
+        joints[j] = JointDesign(joint=j, plant=plant, W1=w["W1"], W2=w["W2"], kp=kp,
+                                classical_bandwidth=bw, classical_order=order, source=psrc)
+    return Design(name=name, description=desc, path=str(source), rate_hz=rate, gamma_margin=margin,
+                  plants=plants, joints=joints)
+
+
+def load_design(name="paper.toml") -> Design:
+    """Load ``name`` (a path, or a file in ``control/``) into a validated :class:`Design`."""
+    if isinstance(name, Design):
+        return name
+    path = resolve_control_file(name)
+    if not path.is_file():
+        raise UserError(f"design file '{name}' not found (looked in the working directory and control/)")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path.name}: not valid TOML: {exc}") from exc
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read: {exc}") from exc
+    return parse_design(data, str(path))
