@@ -43,7 +43,9 @@ class PlantParams:
     )
     payload_kg: float = _p(0.0, "kg", "assumed: no load in the bucket by default", positive=False, lo=0.0)
     gravity: float = _p(9.81, "m/s^2", "standard gravity")
-    timestep: float = _p(1e-3, "s", "chosen: 1 ms physics step (convergence test in tests/test_plant.py)", hi=0.01)
+    timestep: float = _p(
+        5e-4, "s", "chosen: 0.5 ms physics step, measured to converge to 1 mm / 2 % (tests/test_hydraulics.py)", hi=0.01
+    )
 
 
 @dataclass(frozen=True)

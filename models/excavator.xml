@@ -14,7 +14,7 @@
 <mujoco model="excavator">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
 
-  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="0.0005" integrator="implicitfast" gravity="0 0 -9.81"/>
 
   <default>
     <default class="excavator">
