@@ -40,6 +40,7 @@
       <geom name="turret" class="dark" type="box" pos="-1.6 0 -0.6" size="1.5 1.2 0.7"/>
       <geom name="cab" class="steel" type="box" pos="-0.4 0.9 0.0" size="0.5 0.45 0.7"/>
       <geom name="tracks" class="dark" type="box" pos="-1.2 0 -1.55" size="2.2 1.3 0.4"/>
+      <geom name="boom_foot_bracket" class="dark" fromto="-0.3 0 0 0.318281 0 -0.874469" size="0.18"/>
       <site name="boom_cyl_a" pos="0.318281 0 -0.874469"/>
 
       <body name="boom">
