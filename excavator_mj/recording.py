@@ -1,0 +1,571 @@
+"""Rerun recordings (``.rrd``) of simulation runs: 3D excavator, signals, layout (docs/recording.md).
+
+A run record (``excavator_mj.record``) is turned into columns after the run and written in one go,
+so recording costs nothing inside the simulation loop. Everything sits on one timeline,
+``sim_time`` (simulation seconds); Rerun's wall-clock ``log_time`` is switched off.
+
+Several runs go into ONE recording, each under ``/runs/<label>/``: the default blueprint shows one
+3D view per run beside time-series panels in which the runs are overlaid, so a reviewer compares
+controllers on the same axes. Units are the record's (SI, radians); every series name says its unit.
+
+Determinism: the chunks are built columnar (``Chunk.from_columns``, the ``send_columns`` layout)
+and given row and chunk ids from a counter seeded by the recording id instead of Rerun's
+wall-clock-based ids, then sent with ``send_chunks``; the blueprint's view ids are derived the
+same way. What Rerun still mints per write is listed in docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import uuid
+from pathlib import Path
+import mujoco
+import numpy as np
+import pyarrow as pa
+
+from . import JOINTS
+from .errors import SimulationDiverged, UserError
+from .fileio import atomic_path
+
+TIMELINE = "sim_time"
+_LABEL_OK = re.compile(r"[^A-Za-z0-9_\-]+")
+_PALETTE = [(230, 120, 30), (40, 120, 220), (40, 170, 80), (200, 50, 160), (120, 90, 200), (20, 170, 180)]
+_GREY = (140, 140, 140)
+_BARREL_FRACTION = 0.8  # drawn barrel length as a fraction of the cylinder's closed length
+_ARROW_LENGTH = 2.0  # m: the largest disturbance force of a run is drawn this long
+
+
+# -- CLI helpers -----------------------------------------------------------------------------------
+def add_rrd_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rrd FILE`` and ``--spawn`` to a subcommand's parser (see ``write_from_args``)."""
+    parser.add_argument("--rrd", metavar="FILE", type=Path, default=None,
+                        help="write a Rerun recording of the run(s) to FILE (open with: rerun FILE)")
+    parser.add_argument("--spawn", action="store_true",
+                        help="also stream the recording to a Rerun viewer, if one can be started")
+
+
+def write_from_args(args: argparse.Namespace, runs, **kwargs) -> Path | None:
+    """Write/stream ``runs`` as ``args.rrd`` / ``args.spawn`` ask; ``None`` if neither was given."""
+    path, spawn = getattr(args, "rrd", None), bool(getattr(args, "spawn", False))
+    if path is None and not spawn:
+        return None
+    return write_rrd(path, runs, spawn=spawn, **kwargs)
+
+
+def write_partial_rrd(path, error: SimulationDiverged, *, label: str = "run", runs=(), **kwargs) -> Path | None:
+    """Write what a failed run recorded before it stopped (``error.record``), after ``runs``.
+
+    For a CLI's ``except SimulationDiverged`` branch; the failure message goes into the run's meta
+    and the recording's summary. Returns ``None`` (writes nothing) if the error carries no record.
+    """
+    record = getattr(error, "record", None)
+    if record is None:
+        return None
+    record.meta.setdefault("status", str(error))
+    return write_rrd(path, [*runs, (label, record)], **kwargs)
+
+
+# -- the writer ------------------------------------------------------------------------------------
+def write_rrd(
+    path,
+    runs,
+    *,
+    model: mujoco.MjModel | None = None,
+    info=None,
+    scenario_text: str | None = None,
+    params_text: str | None = None,
+    design_text: str | None = None,
+    spawn: bool = False,
+    recording_id: str | None = None,
+    application_id: str = "excavator_mj",
+    display_rate_hz: float = 50,
+) -> Path | None:
+    """Write ``runs`` (a list of ``(label, Record)``) as one Rerun recording to ``path`` (atomic).
+
+    ``model`` (the run's MjModel; rebuilt from each record's ``meta["params"]`` if omitted) gives
+    the 3D geometry; ``info`` (``ModelInfo``) is optional. The texts are stored as documents.
+    Body poses, cylinders and the tip force are drawn at ``display_rate_hz`` [Hz]; signals at
+    every recorded step. ``recording_id`` fixes the recording id (default: a fresh random one).
+    ``spawn`` also streams to a Rerun viewer if one can be started; ``path=None`` with
+    ``spawn=True`` only streams. Returns the path written (or ``None``).
+    """
+    runs = _check_runs(runs)
+    if path is None and not spawn:
+        raise UserError("rrd: give a file to write (or spawn=True to stream to a viewer)")
+    if not (isinstance(display_rate_hz, (int, float)) and math.isfinite(display_rate_hz) and display_rate_hz > 0):
+        raise UserError(f"display_rate_hz: must be a positive number of frames per second, got {display_rate_hz!r}")
+    import rerun as rr
+
+    rec_id = str(recording_id) if recording_id is not None else uuid.uuid4().hex
+    out = _Chunks(rr, f"{application_id}\0{rec_id}")
+    models = _ModelCache(model, info)
+    texts = {"scenario": scenario_text, "params": params_text, "design": design_text}
+    _log_documents(out, runs, texts)
+    layouts = []
+    for k, (label, key, record) in enumerate(runs):
+        m, qadr = models.get(record)
+        layouts.append(_log_run(out, f"/runs/{key}", label, record, m, qadr, _PALETTE[k % len(_PALETTE)],
+                                display_rate_hz, prefix=len(runs) > 1))
+    blueprint = _blueprint(rr, runs, layouts, texts, application_id)
+
+    rec = rr.RecordingStream(application_id, recording_id=rec_id, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    viewer = _viewer_sink(rr) if spawn else None
+    if path is None:
+        if viewer is not None:
+            _send(rec, [viewer], blueprint, out.chunks)
+        return None
+    with atomic_path(path, suffix=".rrd") as tmp:
+        sinks = [rr.FileSink(str(tmp))] + ([viewer] if viewer is not None else [])
+        _send(rec, sinks, blueprint, out.chunks)
+    return Path(path)
+
+
+def _send(rec, sinks, blueprint, chunks) -> None:
+    rec.set_sinks(*sinks, default_blueprint=blueprint)
+    rec.send_chunks(chunks)
+    rec.flush()
+    rec.disconnect()  # closes the file sink: the footer is written before the rename
+
+
+def _viewer_sink(rr):
+    """A gRPC sink to a freshly spawned viewer, or ``None`` (with a note on stderr) if none can start."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        sys.stderr.write("rerun: no display, not spawning a viewer (the .rrd file is still written)\n")
+        return None
+    try:
+        rr.spawn(connect=False, hide_welcome_screen=True)
+    except Exception as exc:  # no viewer binary, port taken, ...
+        sys.stderr.write(f"rerun: could not start a viewer ({exc}); the .rrd file is still written\n")
+        return None
+    return rr.GrpcSink()
+
+
+def _check_runs(runs) -> list[tuple[str, str, object]]:
+    if not isinstance(runs, (list, tuple)) or not runs:
+        raise UserError("runs: give a non-empty list of (label, record) pairs")
+    out, seen = [], set()
+    for item in runs:
+        if not (isinstance(item, (list, tuple)) and len(item) == 2 and isinstance(item[0], str)):
+            raise UserError(f"runs: each entry must be a (label, record) pair, got {type(item).__name__}")
+        label, record = item
+        key = _LABEL_OK.sub("_", label.strip()).strip("_")
+        if not key:
+            raise UserError(f"runs: label {label!r} has no letters or digits to name its entity path")
+        if key in seen:
+            raise UserError(f"runs: label {label!r} gives the entity path /runs/{key} twice; use distinct labels")
+        _check_record(label, record)
+        seen.add(key)
+        out.append((label, key, record))
+    return out
+
+
+_REQUIRED = {"t": 1, "q": 3, "tip": 2, "p1": 3, "p2": 3, "force": 3, "spool": 3, "command": 3, "f_ext": 2}
+_OPTIONAL = {"h": 3, "ref": 3, "dhat": 3}
+
+
+def _check_record(label: str, record) -> None:
+    if not hasattr(record, "get"):
+        raise UserError(f"runs.{label}: not a run record (a Record / dict of arrays), got {type(record).__name__}")
+    n = len(np.asarray(record["t"])) if "t" in record else 0
+    for name, width in {**_REQUIRED, **_OPTIONAL}.items():
+        if name not in record:
+            if name in _REQUIRED:
+                raise UserError(f"runs.{label}.{name}: missing from the run record (docs/interfaces.md lists the fields)")
+            continue
+        shape = np.shape(record[name])
+        if shape != ((n,) if width == 1 else (n, width)):
+            want = f"({n},)" if width == 1 else f"({n}, {width})"
+            raise UserError(f"runs.{label}.{name}: expected an array of shape {want}, got {shape}")
+
+
+# -- deterministic chunks ----------------------------------------------------------------------------
+class _Chunks:
+    """Chunks in the order they are written, with row and chunk ids from a seeded counter.
+
+    Rerun ids (TUIDs) are 8 bytes of nanoseconds plus an 8-byte counter; here the first half is a
+    hash of the application and recording id and the second a counter, so the same recording id
+    gives the same ids and different recordings never share one.
+    """
+
+    def __init__(self, rr, seed: str):
+        from rerun.chunk import Chunk
+
+        self.rr, self._chunk = rr, Chunk
+        self.hi = int.from_bytes(hashlib.sha256(seed.encode()).digest()[:8], "big") >> 1
+        self.n = 0
+        self.chunks = []
+
+    def _take(self, k: int) -> np.ndarray:
+        ids = np.empty((k, 2), dtype=">u8")
+        ids[:, 0] = self.hi
+        ids[:, 1] = np.arange(self.n, self.n + k, dtype=np.uint64)
+        self.n += k
+        return ids
+
+    def _add(self, chunk) -> None:
+        import pyarrow as pa
+
+        batch = chunk.to_record_batch()
+        n = batch.num_rows
+        chunk_id = self._take(1)[0]
+        rows = pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), n, [None, pa.py_buffer(self._take(n).tobytes())])
+        batch = batch.set_column(0, batch.schema.field(0), rows)
+        meta = dict(batch.schema.metadata)
+        meta[b"rerun:id"] = f"chunk_{int(chunk_id[0]):016X}{int(chunk_id[1]):016x}".encode()
+        (out,) = self._chunk.from_record_batch(batch.replace_schema_metadata(meta))
+        self.chunks.append(out)
+
+    def temporal(self, entity: str, t_ns: np.ndarray, columns) -> None:
+        """Columns (``Archetype.columns(...)``) at the times ``t_ns`` [ns of sim_time]."""
+        if len(t_ns):
+            times = self.rr.TimeColumn(TIMELINE, duration=t_ns.astype("timedelta64[ns]"))
+            self._add(self._chunk.from_columns(entity, [times], columns))
+
+    def static(self, entity: str, archetype) -> None:
+        """One archetype instance as static data (all its instances in one row)."""
+        cols = [b.partition([len(b.as_arrow_array())]) for b in archetype.as_component_batches()]
+        self._add(self._chunk.from_columns(entity, [], cols))
+
+
+# -- model and kinematics ----------------------------------------------------------------------------
+class _ModelCache:
+    """The MjModel for each record: the given one, else rebuilt from the record's params."""
+
+    def __init__(self, model, info):
+        self.model, self.info, self.cache = model, info, {}
+
+    def get(self, record):
+        if self.model is not None:
+            m = self.model
+            qadr = list(self.info.joint_qpos) if self.info is not None else _joint_qpos(m)
+            return m, qadr
+        params = record.meta.get("params") if hasattr(record, "meta") else None
+        key = json.dumps(params, sort_keys=True)
+        if key not in self.cache:
+            from .model import load_model
+            from .params import default_params
+
+            p = default_params()
+            if params:
+                p = p.with_overrides({f"{s}.{k}": v for s, sec in params.items() for k, v in sec.items()})
+            m, info = load_model(p)
+            self.cache[key] = (m, list(info.joint_qpos))
+        return self.cache[key]
+
+
+def _joint_qpos(m) -> list[int]:
+    try:
+        return [int(m.joint(name).qposadr[0]) for name in JOINTS]
+    except KeyError:
+        raise UserError(f"model: needs hinge joints named {', '.join(JOINTS)}") from None
+
+
+def _kinematics(m, qadr, Q: np.ndarray):
+    """Body poses and site positions at the joint angles ``Q`` (n, 3) on a scratch MjData."""
+    d = mujoco.MjData(m)
+    n = len(Q)
+    xpos = np.empty((n, m.nbody, 3))
+    xquat = np.empty((n, m.nbody, 4))
+    site = np.empty((n, m.nsite, 3))
+    for k in range(n):
+        d.qpos[qadr] = Q[k]
+        mujoco.mj_kinematics(m, d)
+        xpos[k], xquat[k], site[k] = d.xpos, d.xquat, d.site_xpos
+    return xpos, xquat, site
+
+
+def _site_path(m, qadr, Q: np.ndarray, site_id: int) -> np.ndarray:
+    """One site's world position (n, 3) along the joint-angle path ``Q``; NaN rows stay NaN."""
+    d = mujoco.MjData(m)
+    out = np.full((len(Q), 3), np.nan)
+    for k in np.flatnonzero(np.isfinite(Q).all(axis=1)):
+        d.qpos[qadr] = Q[k]
+        mujoco.mj_kinematics(m, d)
+        out[k] = d.site_xpos[site_id]
+    return out
+
+
+def _xyzw(wxyz: np.ndarray) -> np.ndarray:
+    return wxyz[..., [1, 2, 3, 0]]
+
+
+def _name(m, objtype, i: int, prefix: str) -> str:
+    name = mujoco.mj_id2name(m, objtype, i)
+    return _LABEL_OK.sub("_", name) if name else f"{prefix}{i}"
+
+
+def _rgba(m, g: int) -> np.ndarray:
+    mat = m.geom_matid[g]
+    rgba = m.mat_rgba[mat] if mat >= 0 else m.geom_rgba[g]
+    return np.round(np.clip(rgba, 0, 1) * 255).astype(np.uint8)
+
+
+def _geom_archetype(rr, m, g: int):
+    """The Rerun primitive of MuJoCo geom ``g``, in its body's frame (None for hfield/sdf)."""
+    T = mujoco.mjtGeom
+    typ, size = mujoco.mjtGeom(int(m.geom_type[g])), m.geom_size[g]  # an enum: `in (...)` fails on numpy ints
+    pos, quat, color = m.geom_pos[g], _xyzw(m.geom_quat[g]), _rgba(m, g)
+    if typ == T.mjGEOM_BOX:
+        return rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[quat], colors=[color], fill_mode="solid")
+    if typ == T.mjGEOM_CAPSULE:
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        start = pos - R.reshape(3, 3)[:, 2] * size[1]  # Rerun capsules start at their origin, along +z
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start], quaternions=[quat],
+                             colors=[color])
+    if typ == T.mjGEOM_CYLINDER:
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[pos], quaternions=[quat],
+                              colors=[color], fill_mode="solid")
+    if typ in (T.mjGEOM_SPHERE, T.mjGEOM_ELLIPSOID):
+        half = [size[0]] * 3 if typ == T.mjGEOM_SPHERE else size
+        return rr.Ellipsoids3D(half_sizes=[half], centers=[pos], quaternions=[quat], colors=[color],
+                               fill_mode="solid")
+    if typ == T.mjGEOM_PLANE:  # infinite planes (size 0) are drawn over the model's extent
+        ext = float(m.stat.extent)
+        half = [size[0] or ext, size[1] or ext / 2, 0.005]
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        normal = R.reshape(3, 3)[:, 2]
+        centre = pos if size[0] else m.stat.center - normal * float(np.dot(m.stat.center - pos, normal))
+        centre = centre - normal * 0.005  # the slab's top face is the plane
+        return rr.Boxes3D(half_sizes=[half], centers=[centre], quaternions=[quat], colors=[color],
+                          fill_mode="solid")
+    if typ == T.mjGEOM_MESH:
+        mesh = m.geom_dataid[g]
+        v0, nv = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+        f0, nf = m.mesh_faceadr[mesh], m.mesh_facenum[mesh]
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        verts = m.mesh_vert[v0 : v0 + nv] @ R.reshape(3, 3).T + pos
+        return rr.Mesh3D(vertex_positions=verts, triangle_indices=m.mesh_face[f0 : f0 + nf], albedo_factor=color)
+    return None
+
+
+# -- one run -------------------------------------------------------------------------------------------
+def _display_indices(t: np.ndarray, rate: float) -> np.ndarray:
+    if len(t) < 2:
+        return np.arange(len(t))
+    dt = float(t[1] - t[0])
+    stride = max(1, int(round(1.0 / (rate * dt)))) if dt > 0 else 1
+    idx = np.arange(0, len(t), stride)
+    return idx if idx[-1] == len(t) - 1 else np.append(idx, len(t) - 1)
+
+
+def _strips(rr, points: np.ndarray, offsets: np.ndarray):
+    """A LineStrip3D arrow array: strip ``s`` is ``points[offsets[s]:offsets[s + 1]]``."""
+    dtype = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+    values = pa.FixedSizeListArray.from_arrays(pa.array(np.asarray(points, dtype=np.float32).ravel()),
+                                               type=dtype.value_type)
+    return pa.ListArray.from_arrays(pa.array(np.asarray(offsets, dtype=np.int32)), values, type=dtype)
+
+
+def _finite_any(a) -> bool:
+    return a is not None and bool(np.isfinite(a).any())
+
+
+def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, prefix: bool) -> dict:
+    """All entities of one run under ``P``; returns which optional signals exist (for the layout)."""
+    rr = out.rr
+    t = np.asarray(record["t"], dtype=float)
+    t_ns = np.round(t * 1e9).astype(np.int64)
+    n = len(t)
+    q = np.asarray(record["q"], dtype=float).reshape(n, 3)
+    ref = np.asarray(record["ref"], dtype=float) if _finite_any(record.get("ref")) else None
+    dhat = np.asarray(record["dhat"], dtype=float) if _finite_any(record.get("dhat")) else None
+    tag = f"{label} " if prefix else ""
+    shade = lambda f: tuple(int(c * f) for c in color)  # noqa: E731
+
+    def scalars(entity, values, names, colors):
+        values = np.ascontiguousarray(values, dtype=np.float64).reshape(n, len(names))
+        out.static(entity, rr.SeriesLines(names=[tag + s for s in names], colors=colors))
+        cols = rr.Scalars.columns(scalars=pa.array(values.ravel()))  # arrow in: no per-value conversion
+        if len(names) > 1:
+            cols = cols.partition(np.full(n, len(names)))
+        out.temporal(entity, t_ns, cols)
+
+    # time series at every recorded step
+    for i, j in enumerate(JOINTS):
+        if ref is not None:
+            scalars(f"{P}/joints/{j}/angle", np.column_stack([ref[:, i], q[:, i]]),
+                    ["reference [rad]", "actual [rad]"], [_GREY, color])
+            scalars(f"{P}/joints/{j}/error", ref[:, i] - q[:, i], ["error [rad]"], [color])
+        else:
+            scalars(f"{P}/joints/{j}/angle", q[:, i], ["actual [rad]"], [color])
+        C = f"{P}/cylinders/{j}"
+        scalars(f"{C}/pressure", np.column_stack([record["p1"][:, i], record["p2"][:, i]]),
+                ["p1 head [Pa]", "p2 rod [Pa]"], [color, shade(0.5)])
+        scalars(f"{C}/force", record["force"][:, i], ["force [N]"], [color])
+        cmd = np.asarray(record["command"][:, i], dtype=float)
+        scalars(f"{C}/spool", np.column_stack([cmd, record["spool"][:, i], np.abs(cmd) >= 1.0]),
+                ["command [1]", "spool [1]", "saturated (|command| >= 1)"], [_GREY, color, (220, 30, 30)])
+    scalars(f"{P}/disturbance/f_ext", record["f_ext"], ["f_ext x [N]", "f_ext z [N]"], [color, shade(0.5)])
+    if dhat is not None:
+        scalars(f"{P}/disturbance/dhat", dhat, [f"dhat {j} [1]" for j in JOINTS], [color, shade(0.65), shade(0.35)])
+    tip3 = np.column_stack([record["tip"][:, 0], np.zeros(n), record["tip"][:, 1]])
+    tref = None
+    if ref is not None:
+        tref = _site_path(m, qadr, ref, m.site("tip").id)
+        err = tref[:, [0, 2]] - tip3[:, [0, 2]]
+        scalars(f"{P}/tip/error", np.column_stack([err, np.hypot(err[:, 0], err[:, 1])]),
+                ["x error [m]", "z error [m]", "|error| [m]"], [shade(0.5), shade(0.75), color])
+
+    W = f"{P}/world"
+    _log_scene(out, W, m, qadr)
+    idx = _display_indices(t, rate)
+    if len(idx):
+        _log_motion(out, W, m, qadr, record, q, tip3, tref, idx, t_ns[idx], color)
+    meta = getattr(record, "meta", {}) or {}
+    out.static(f"{P}/meta", rr.TextDocument(json.dumps(meta, indent=2, sort_keys=True, default=str)))
+    return {"ref": ref is not None, "dhat": dhat is not None}
+
+
+def _log_scene(out: _Chunks, W: str, m, qadr) -> None:
+    """Static: the frame convention, every geom under its body, the pose of bodies welded to the world."""
+    rr = out.rr
+    out.static(W, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    x0, xq0, _ = _kinematics(m, qadr, m.qpos0[qadr][None])
+    for b in range(m.nbody):
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
+        if not geoms:
+            continue
+        B = W if b == 0 else f"{W}/{_name(m, mujoco.mjtObj.mjOBJ_BODY, b, 'body')}"  # world geoms: the floor
+        if b != 0 and m.body_weldid[b] == 0:  # welded to the world: its pose never changes
+            out.static(B, rr.Transform3D(translation=x0[0, b], quaternion=_xyzw(xq0[0, b])))
+        for g in geoms:
+            arch = _geom_archetype(rr, m, g)
+            if arch is not None:
+                out.static(f"{B}/{_name(m, mujoco.mjtObj.mjOBJ_GEOM, g, 'geom')}", arch)
+
+
+def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, color) -> None:
+    """At the display frames ``idx``: body poses, cylinders, tip trace, reference marker, tip force."""
+    rr = out.rr
+    xpos, xquat, site = _kinematics(m, qadr, q[idx])
+    nf = len(idx)
+    for b in range(1, m.nbody):
+        if m.body_weldid[b] != 0 and any(m.geom_bodyid[g] == b for g in range(m.ngeom)):
+            B = f"{W}/{_name(m, mujoco.mjtObj.mjOBJ_BODY, b, 'body')}"
+            out.temporal(B, td, rr.Transform3D.columns(translation=xpos[:, b], quaternion=_xyzw(xquat[:, b])))
+
+    h = np.asarray(record["h"], dtype=float) if "h" in record else None
+    for k in range(m.ntendon):
+        adr, num = m.tendon_adr[k], m.tendon_num[k]
+        sites = [m.wrap_objid[adr + w] for w in range(num) if m.wrap_type[adr + w] == mujoco.mjtWrap.mjWRAP_SITE]
+        if len(sites) != 2:
+            continue
+        name = _name(m, mujoco.mjtObj.mjOBJ_TENDON, k, "tendon")
+        a, b = site[:, sites[0]], site[:, sites[1]]
+        length = np.linalg.norm(b - a, axis=1)
+        joint = name.removesuffix("_cyl")
+        shown = h[idx, JOINTS.index(joint)] if h is not None and joint in JOINTS else length
+        u = (b - a) / np.maximum(length, 1e-12)[:, None]
+        barrel = _BARREL_FRACTION * (m.tendon_range[k, 0] if m.tendon_limited[k] else 0.5 * float(length.min()))
+        mid = a + u * np.minimum(barrel, length)[:, None]
+        points = np.stack([a, mid, mid, b], axis=1).reshape(-1, 3)  # per frame: barrel a-mid, rod mid-b
+        width = float(m.tendon_width[k])
+        C = f"{W}/cylinders/{name}"
+        out.static(C, rr.LineStrips3D.from_fields(radii=[1.3 * width, 0.6 * width],
+                                                  colors=[(90, 90, 100), (200, 200, 210)]))
+        strips = rr.LineStrips3D.columns(strips=_strips(rr, points, np.arange(0, 4 * nf + 1, 2))).partition(np.full(nf, 2))
+        labels = rr.LineStrips3D.columns(labels=[f"{name} {v:.3f} m" for v in shown])
+        out.temporal(C, td, [*strips, *labels])
+
+    T = f"{W}/tip"
+    # trace: per display frame one strip with every step since the previous frame, shown cumulatively
+    starts = np.concatenate([[0], idx[:-1]])
+    take = np.concatenate([np.arange(a, b + 1) if b > a else [b, b] for a, b in zip(starts, idx)])
+    offsets = np.concatenate([[0], np.cumsum(np.maximum(idx - starts + 1, 2))])
+    out.static(f"{T}/trace", rr.LineStrips3D.from_fields(radii=[0.025], colors=[color]))
+    out.temporal(f"{T}/trace", td, rr.LineStrips3D.columns(strips=_strips(rr, tip3[take], offsets)))
+    if tref is not None:
+        ok = np.isfinite(tref).all(axis=1)
+        pieces = np.split(tref, np.flatnonzero(np.diff(ok.astype(int))) + 1)
+        path = [p for p in pieces if np.isfinite(p).all() and len(p) > 1]
+        if path:
+            out.static(f"{T}/reference", rr.LineStrips3D(strips=path, radii=[0.015], colors=[_GREY]))
+        out.static(f"{T}/reference_now", rr.Points3D.from_fields(radii=[0.08], colors=[_GREY]))
+        now = ok[idx]
+        cols = rr.Points3D.columns(positions=tref[idx][now]).partition(now.astype(int))
+        out.temporal(f"{T}/reference_now", td, cols)
+    f = np.asarray(record["f_ext"], dtype=float)[idx]
+    mag = np.hypot(f[:, 0], f[:, 1])
+    fmax = float(np.nanmax(mag)) if np.isfinite(mag).any() else 0.0
+    scale = _ARROW_LENGTH / fmax if fmax > 0 else 0.0  # m/N: the largest force of the run is _ARROW_LENGTH
+    vec = np.column_stack([f[:, 0], np.zeros(nf), f[:, 1]]) * scale
+    out.static(f"{T}/force", rr.Arrows3D.from_fields(radii=[0.04], colors=[(220, 30, 30)]))
+    out.temporal(f"{T}/force", td, [
+        *rr.Arrows3D.columns(origins=tip3[idx], vectors=vec),
+        *rr.Arrows3D.columns(labels=[f"f_ext {v / 1e3:.1f} kN" for v in mag]),
+    ])
+
+
+def _log_documents(out: _Chunks, runs, texts: dict) -> None:
+    rr = out.rr
+    lines = ["# excavator_mj recording", "",
+             f"Timeline `{TIMELINE}` (simulation seconds). SI units, angles in rad. Layout: docs/recording.md.", "",
+             "| run | entity path | samples | duration [s] | controller | status |", "|---|---|---|---|---|---|"]
+    for label, key, record in runs:
+        t = np.asarray(record["t"])
+        meta = getattr(record, "meta", {}) or {}
+        dur = f"{t[-1]:.3f}" if len(t) else "0"
+        lines.append(f"| {label} | /runs/{key} | {len(t)} | {dur} | {meta.get('controller') or 'open loop'} "
+                     f"| {meta.get('status', 'completed')} |")
+    out.static("/docs/summary", rr.TextDocument("\n".join(lines) + "\n", media_type=rr.MediaType.MARKDOWN))
+    for name, text in texts.items():
+        if text is not None:
+            out.static(f"/docs/{name}", rr.TextDocument(str(text)))
+
+
+# -- layout --------------------------------------------------------------------------------------------
+def _blueprint(rr, runs, layouts, texts, application_id):
+    import rerun.blueprint as rrb
+
+    keys = [key for _, key, _ in runs]
+    any_ref = any(lay["ref"] for lay in layouts)
+    any_dhat = any(lay["dhat"] for lay in layouts)
+    ts = lambda name, suffix: rrb.TimeSeriesView(name=name, contents=[f"/runs/{k}/{suffix}" for k in keys])  # noqa: E731
+    trace = rrb.VisibleTimeRanges([rr.VisibleTimeRange(TIMELINE, start=rr.TimeRangeBoundary.infinite(),
+                                                       end=rr.TimeRangeBoundary.cursor_relative())])
+    eye = rrb.EyeControls3D(position=(3.5, -16.0, 1.0), look_target=(3.5, 0.0, 0.5), eye_up=(0.0, 0.0, 1.0))
+    views3d = [rrb.Spatial3DView(name=f"{label}: 3D", origin=f"/runs/{key}/world", eye_controls=eye,
+                                 overrides={f"/runs/{key}/world/tip/trace": trace})
+               for label, key, _ in runs]
+    left = rrb.Vertical(*views3d) if len(views3d) <= 2 else rrb.Tabs(*views3d)
+    joints = rrb.Grid(*[v for j in JOINTS for v in (
+        [ts(f"{j} angle [rad]", f"joints/{j}/angle")] + ([ts(f"{j} error [rad]", f"joints/{j}/error")] if any_ref else [])
+    )], grid_columns=2 if any_ref else 1, name="joints")
+    cylinders = rrb.Grid(*[v for j in JOINTS for v in (
+        ts(f"{j} p1, p2 [Pa]", f"cylinders/{j}/pressure"),
+        ts(f"{j} force [N]", f"cylinders/{j}/force"),
+        ts(f"{j} command, spool, saturation [1]", f"cylinders/{j}/spool"),
+    )], grid_columns=3, name="cylinders")
+    dist = [ts("f_ext at the tip [N]", "disturbance/f_ext")]
+    if any_dhat:
+        dist.append(ts("DOB estimates dhat [1]", "disturbance/dhat"))
+    if any_ref:
+        dist.append(ts("tip error [m]", "tip/error"))
+    docs = [rrb.TextDocumentView(name="summary", origin="/docs/summary")]
+    docs += [rrb.TextDocumentView(name=name, origin=f"/docs/{name}") for name, text in texts.items() if text is not None]
+    docs += [rrb.TextDocumentView(name=f"{label}: meta", origin=f"/runs/{key}/meta") for label, key, _ in runs]
+    right = rrb.Tabs(joints, cylinders, rrb.Vertical(*dist, name="tip & disturbance"), rrb.Tabs(*docs, name="about"))
+    bp = rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
+                       rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)
+    _fix_ids(rrb, bp.root_container, f"{application_id}/blueprint")
+    return bp
+
+
+def _fix_ids(rrb, node, key: str) -> None:
+    """Replace the blueprint's random view/container UUIDs by ones derived from their place."""
+    node.id = uuid.uuid5(uuid.NAMESPACE_URL, key)
+    if isinstance(node, rrb.Container):
+        for i, child in enumerate(node.contents):
+            _fix_ids(rrb, child, f"{key}/{i}")
+
