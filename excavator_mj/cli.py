@@ -13,6 +13,7 @@ from .errors import UserError
 # name -> (module, one-line help). Add a line here to add a subcommand.
 COMMANDS = {
     "simulate": ("excavator_mj.cli_simulate", "run the plant open-loop (or closed-loop with --scenario)"),
+    "design": ("excavator_mj.cli_design", "synthesise the H-infinity DOBs of a design and report gamma, J, robustness"),
 }
 
 
