@@ -14,6 +14,7 @@ from .errors import UserError
 COMMANDS = {
     "simulate": ("excavator_mj.cli_simulate", "run the plant open-loop (or closed-loop with --scenario)"),
     "design": ("excavator_mj.cli_design", "synthesise the H-infinity DOBs of a design and report gamma, J, robustness"),
+    "reproduce": ("excavator_mj.cli_reproduce", "the main job: identify, design, run the paper's task with every controller, write figures and report"),
 }
 
 

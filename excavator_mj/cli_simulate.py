@@ -1,23 +1,30 @@
-"""``excavator-mj simulate``: run the plant open-loop from the ``home`` keyframe.
+"""``excavator-mj simulate``: run the plant open-loop from the ``home`` keyframe, or closed-loop
+on a scenario (``--scenario`` / ``--controller``).
 
 Examples::
 
     excavator-mj simulate --doublet boom --duration 5 --record boom.npz
     excavator-mj simulate --command valves.csv --set plant.payload_kg=500
+    excavator-mj simulate --controller p+ff+hinf-dob --json m.json --rrd run.rrd
+    excavator-mj simulate --scenario scenarios/paper.toml --controller p --set disturbance.amplitude=0
 """
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 
 import numpy as np
 
 from . import JOINTS
+from . import recording
 from .commands import CommandTable, Doublet
 from .errors import SimulationDiverged, UserError
+from .fileio import write_text
 from .overrides import parse_sets
 from .params import load_params
+from .scenario import CONTROLLER_KINDS
 from .sim import Simulator
 
 
@@ -31,6 +38,12 @@ def add_arguments(p) -> None:
     p.add_argument("--params", metavar="FILE.toml", help="parameter file ([plant], [boom], [arm], [bucket] tables)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter, e.g. plant.payload_kg=500")
     p.add_argument("--record", metavar="FILE.npz", help="write the run record (docs/record.md)")
+    closed = p.add_argument_group("closed loop (the trajectory task, docs/task.md)")
+    closed.add_argument("--scenario", metavar="FILE.toml", help="scenario file (default: scenarios/paper.toml)")
+    closed.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (overrides controller.kind)")
+    closed.add_argument("--json", metavar="FILE", help="write the run's metrics as JSON")
+    closed.add_argument("--out", metavar="DIR", help="write record.npz, metrics.json and figures into DIR")
+    recording.add_rrd_arguments(p)
 
 
 def _summary(rec) -> str:
@@ -49,6 +62,10 @@ def _summary(rec) -> str:
 
 
 def run(args) -> int:
+    if args.scenario or args.controller:
+        if args.doublet or args.command:
+            raise UserError("--doublet/--command are open-loop; drop them to run --scenario/--controller")
+        return run_closed_loop(args)
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration: must be a positive number of seconds, got {args.duration}")
     params = load_params(args.params, parse_sets(args.set))
@@ -57,15 +74,57 @@ def run(args) -> int:
     else:
         command = Doublet(args.doublet or "boom", args.amplitude, args.width)
     sim = Simulator(params)
+    label = args.command or f"doublet {args.doublet or 'boom'}"
     try:
-        rec = sim.run(args.duration, command=command, meta={"command": args.command or f"doublet {args.doublet or 'boom'}"})
+        rec = sim.run(args.duration, command=command, meta={"command": label})
     except SimulationDiverged as exc:
         if args.record and exc.record is not None:
             exc.record.save(args.record)
+        if args.rrd:
+            recording.write_partial_rrd(args.rrd, exc, label="open_loop", model=sim.model)
         sys.stderr.write(f"excavator-mj simulate: {exc} (partial record kept)\n")
         return 1
     print(_summary(rec))
     if args.record:
         rec.save(args.record)
         print(f"record: {args.record}")
+    if recording.write_from_args(args, [("open_loop", rec)], model=sim.model, params_text=json.dumps(rec.meta["params"], indent=2)):
+        print(f"recording: {args.rrd}")
+    return 0
+
+
+def run_closed_loop(args) -> int:
+    from pathlib import Path
+
+    from .figures import task_figures
+    from .scenario import load_scenario
+    from .task import run_task
+
+    overrides = parse_sets(args.set)
+    if args.controller:
+        overrides["controller.kind"] = args.controller
+    scn = load_scenario(args.scenario, overrides)
+    if args.params:
+        raise UserError("--params: put plant parameters into the scenario's [plant]/[boom]/... tables instead")
+    result = run_task(scn)
+    m = result.metrics
+    print(f"{result.label}: tip error max {m['tip_error_max_m'] * 100:.2f} cm, rms {m['tip_error_rms_m'] * 100:.2f} cm; "
+          f"valve saturation {m['valve_saturation_fraction'] * 100:.1f} % of the time; max pressure "
+          f"{m['max_pressure_pa'] / 1e6:.2f} MPa; {m['sim_time_s']:.2f} s simulated in {m['wall_time_s']:.2f} s")
+    text = json.dumps(m, indent=2, sort_keys=True)
+    if args.json:
+        write_text(args.json, text + "\n")
+    if args.record:
+        result.record.save(args.record)
+    if args.out:
+        out = Path(args.out)
+        result.record.save(out / "record.npz")
+        write_text(out / "metrics.json", text + "\n")
+        task_figures([result], out)
+        print(f"outputs: {out}/")
+    if args.rrd or args.spawn:
+        recording.write_from_args(args, [(result.label, result.record)], scenario_text=json.dumps(m["scenario"], indent=2))
+    if result.error:
+        sys.stderr.write(f"excavator-mj simulate: {result.error} (what was recorded is kept)\n")
+        return 1
     return 0

@@ -24,6 +24,10 @@ def control_dir() -> Path:
     return _data_dir("control")
 
 
+def scenarios_dir() -> Path:
+    return _data_dir("scenarios")
+
+
 def resolve_control_file(name: str | Path) -> Path:
     """A design file: as given (relative to the working directory), else the shipped one.
 

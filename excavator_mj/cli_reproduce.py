@@ -1,0 +1,226 @@
+"""``excavator-mj reproduce``: the main job. Identify the joints (or reuse
+``control/identified.toml``), design the DOBs, run the paper's task with every controller
+kind and both designs, and write the paper's Figs. 12-14, ``report.md``, ``metrics.json`` and
+one Rerun recording of all runs into ``--out`` (default ``out/``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import JOINTS, recording
+from .analysis import harmonic_amplitude
+from .errors import UserError
+from .fileio import write_text
+from .overrides import parse_sets
+from .paths import control_dir
+from .scenario import load_scenario
+from .task import run_task
+
+PAPER_CLAIM_M = 0.05  # the paper: with the DOB the error stays within about 5 cm (section 5)
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default out/)")
+    p.add_argument("--scenario", metavar="FILE.toml", help="scenario (default scenarios/paper.toml)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="scenario override, e.g. disturbance.amplitude=8000")
+    p.add_argument("--identify", action="store_true", help="re-run the identification even if control/identified.toml exists")
+    p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    p.add_argument("--no-breakdown", action="store_true", help="skip the extra runs that split the error by cause")
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def _designs() -> list[str]:
+    names = ["paper.toml"]
+    if (control_dir() / "tuned.toml").is_file():
+        names.append("tuned.toml")
+    return names
+
+
+def plan(designs) -> list[tuple[str, str]]:
+    """(kind, design) of every run: the P baselines with the paper's gains, each DOB kind with every design."""
+    runs = [("p", "paper.toml"), ("p+ff", "paper.toml")]
+    for kind in ("p+ff+dob", "p+ff+hinf-dob"):
+        runs += [(kind, d) for d in designs]
+    return runs
+
+
+def _identification(args, out: Path) -> dict | None:
+    from . import identify
+
+    target = Path("control") / "identified.toml"
+    if target.is_file() and not args.identify:
+        _say(f"[1/4] identification: reusing {target}")
+        return None
+    _say("[1/4] identification: double-step experiments, ARX, 2nd-order reduction ...")
+    t0 = time.perf_counter()
+    summary = identify.run_identification(out_toml=target, plots_dir=out / "identification")
+    _say(f"      done in {time.perf_counter() - t0:.1f} s -> {target}")
+    return summary
+
+
+def _design_summary(designs) -> dict:
+    from .cli_design import analyse
+    from .design import load_design
+
+    return {name: analyse(load_design(name))[0] for name in designs}
+
+
+def _breakdown(scn, kind, design) -> dict:
+    """Max tip error with no load and with the bias only, beside the full load (m)."""
+    out = {}
+    for label, dist in (("no_load", {"bias": 0.0, "amplitude": 0.0, "noise_std": 0.0}),
+                        ("bias_only", {"amplitude": 0.0, "noise_std": 0.0})):
+        s = json.loads(json.dumps({k: v for k, v in scn.items() if not k.startswith("_")}))
+        s["disturbance"].update(dist)
+        r = run_task(s, kind=kind, design=design)
+        out[label] = r.metrics["tip_error_max_m"]
+    return out
+
+
+def _fmt_cm(x) -> str:
+    return f"{x * 100:.2f}"
+
+
+def run(args) -> int:
+    t_start = time.perf_counter()
+    out = Path(args.out)
+    scn = load_scenario(args.scenario, parse_sets(args.set))
+    ident = _identification(args, out)
+
+    designs = _designs()
+    _say(f"[2/4] design: H-infinity and classical DOBs for {', '.join(designs)} ...")
+    dsum = _design_summary(designs)
+    for name, per in dsum.items():
+        _say("      " + name + ": " + ", ".join(
+            f"{j} gamma_opt {per[j]['gamma_opt']:.3f}{' (floor)' if per[j]['floor_limited'] else ''}" for j in JOINTS))
+
+    runs = []
+    todo = plan(designs)
+    _say(f"[3/4] task: {len(todo)} closed-loop runs of {scn['trajectory']['duration']:g} s + {scn['trajectory']['hold']:g} s hold")
+    for k, (kind, design) in enumerate(todo, 1):
+        r = run_task(scn, kind=kind, design=design)
+        if not args.no_breakdown:
+            r.metrics["error_breakdown_m"] = _breakdown(scn, kind, design)
+        runs.append(r)
+        m = r.metrics
+        _say(f"      ({k}/{len(todo)}) {r.label:32s} tip error max {_fmt_cm(m['tip_error_max_m']):>6s} cm, "
+             f"rms {_fmt_cm(m['tip_error_rms_m'])} cm" + (f"  [stopped: {r.error}]" if r.error else ""))
+
+    _say("[4/4] outputs: figures, report, metrics, recording ...")
+    from .figures import task_figures
+
+    task_figures(runs, out)
+    best = min(runs, key=lambda r: r.metrics["tip_error_max_m"])
+    metrics = {
+        "runs": [{"label": r.label, **r.metrics} for r in runs],
+        "best": best.label,
+        "designs": dsum,
+        "identification": ident,
+        "paper_claim_tip_error_max_m": PAPER_CLAIM_M,
+    }
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True, default=float) + "\n")
+    write_text(out / "report.md", report(scn, runs, dsum, best))
+    if not args.no_rrd:
+        recording.write_rrd(out / "reproduce.rrd", [(r.label, r.record) for r in runs],
+                            scenario_text=json.dumps({k: v for k, v in scn.items() if not k.startswith("_")}, indent=2),
+                            design_text=json.dumps(dsum, indent=2, default=float), recording_id="excavator_mj-reproduce")
+    _say(f"done in {time.perf_counter() - t_start:.1f} s: {out}/report.md, metrics.json, fig12_*.png, fig13_tip_path.png, "
+         f"fig14_tip_error.png" + ("" if args.no_rrd else ", reproduce.rrd"))
+    if any(r.error for r in runs):
+        sys.stderr.write("excavator-mj reproduce: some runs stopped early; see report.md\n")
+        return 1
+    return 0
+
+
+def _find(runs, kind, design):
+    return next((r for r in runs if r.kind == kind and r.design == design), None)
+
+
+def report(scn, runs, dsum, best) -> str:
+    d, tr = scn["disturbance"], scn["trajectory"]
+    omega = 2 * math.pi * d["frequency"]
+    lines = [
+        "# excavator_mj: the paper's trajectory task, reproduced",
+        "",
+        f"Task: tip from ({tr['start'][0]}, {tr['start'][1]}) m to ({tr['end'][0]}, {tr['end'][1]}) m in "
+        f"{tr['duration']:g} s (quintic), bucket angle {tr['bucket_angle_deg']:g} deg, then {tr['hold']:g} s hold. "
+        f"Load against the motion: {d['bias']:g} N + {d['amplitude']:g} N sin(2 pi {d['frequency']:g} Hz t). "
+        f"Plant payload {scn.get('plant', {}).get('payload_kg', 0.0):g} kg. All numbers below are measured in this run.",
+        "",
+        "| run | max tip error [cm] | rms [cm] | final [cm] | max joint error boom/arm/bucket [deg] | valve saturation [%] | max pressure [MPa] | paper's claim |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        m = r.metrics
+        je = "/".join(f"{math.degrees(m['joint_error_max_rad'][j]):.2f}" for j in JOINTS)
+        claim = "DOB within ~5 cm" if "dob" in r.kind else "P: visibly worse than the DOB"
+        lines.append(f"| {r.label} | {_fmt_cm(m['tip_error_max_m'])} | {_fmt_cm(m['tip_error_rms_m'])} | "
+                     f"{_fmt_cm(m['tip_error_final_m'])} | {je} | {m['valve_saturation_fraction'] * 100:.1f} | "
+                     f"{m['max_pressure_pa'] / 1e6:.2f} | {claim} |")
+    lines += ["", f"Best: **{best.label}** ({_fmt_cm(best.metrics['tip_error_max_m'])} cm).", "", "## Results against the targets", ""]
+    p, pff = _find(runs, "p", "paper.toml"), _find(runs, "p+ff", "paper.toml")
+    hp = _find(runs, "p+ff+hinf-dob", "paper.toml")
+    dob_runs = [r for r in runs if "dob" in r.kind]
+    best_dob = min(dob_runs, key=lambda r: r.metrics["tip_error_max_m"])
+    e = lambda r: r.metrics["tip_error_max_m"]  # noqa: E731
+    lines.append(f"- The load matters: P + FF without a DOB reaches {_fmt_cm(e(pff))} cm (target >= 5 cm: "
+                 f"{'met' if e(pff) >= 0.05 else 'NOT met'}); P alone {_fmt_cm(e(p))} cm "
+                 f"({'worse still' if e(p) > e(pff) else 'not worse'}), and it stays stable"
+                 f"{'' if not p.error else ' -- NO: ' + p.error}.")
+    lines.append(f"- H-infinity DOB with the paper's weights: {_fmt_cm(e(hp))} cm (the paper's claim <= 5 cm: "
+                 f"{'met' if e(hp) <= 0.05 else 'NOT met, see below'}).")
+    lines.append(f"- Best DOB: {best_dob.label} at {_fmt_cm(e(best_dob))} cm (targets <= 2 cm: "
+                 f"{'met' if e(best_dob) <= 0.02 else 'NOT met'}; <= 1/3 of P + FF = {_fmt_cm(e(pff) / 3)} cm: "
+                 f"{'met' if e(best_dob) <= e(pff) / 3 else 'NOT met'}).")
+    lines += ["", "## Where the error comes from", "",
+              "Each run repeated without the load and with the bias only: the no-load error is the tracking "
+              "(ramp) lag of the loop on the real plant; bias-only minus no-load is the droop under the steady load; "
+              "the rest is the harmonic. `harmonic [deg]` is the fitted amplitude of each joint's error at the "
+              f"load frequency ({d['frequency']:g} Hz = {omega:.2f} rad/s) over the motion.", "",
+              "| run | no load [cm] | + bias [cm] | full load [cm] | harmonic boom/arm/bucket [deg] | saturation [%] |",
+              "|---|---|---|---|---|---|"]
+    harm = {}
+    for r in runs:
+        t = r.record["t"]
+        err = r.reference.at(t) - r.record["q"]
+        harm[r.label] = [harmonic_amplitude(t, err[:, i], omega, (0.5, tr["duration"])) for i in range(3)]
+        b = r.metrics.get("error_breakdown_m", {})
+        lines.append(f"| {r.label} | {_fmt_cm(b['no_load']) if b else '-'} | {_fmt_cm(b['bias_only']) if b else '-'} | "
+                     f"{_fmt_cm(e(r))} | {'/'.join(f'{math.degrees(a):.3f}' for a in harm[r.label])} | "
+                     f"{r.metrics['valve_saturation_fraction'] * 100:.1f} |")
+    lines += ["", "## The DOBs' attenuation of the harmonic load: measured vs designed", "",
+              f"Ratio of the harmonic error amplitude (DOB run / P + FF run) per joint beside the design's "
+              f"|1 - J(j{omega:.2f})| (eq. 8: the DOB multiplies the load's effect by 1 - J).", "",
+              "| run | measured boom/arm/bucket | design abs(1 - J) boom/arm/bucket | abs(J) at 0.1 / 1 / 10 rad/s (boom) |",
+              "|---|---|---|---|"]
+    from .cli_design import analyse
+    from .design import load_design
+
+    for r in dob_runs:
+        meas = [a / b if b > 0 else float("nan") for a, b in zip(harm[r.label], harm[pff.label])]
+        dobs = analyse(load_design(r.design))[1]
+        which = 0 if r.kind == "p+ff+hinf-dob" else 1
+        pred = [abs(1 - dobs[j][which].J_at([omega])[0]) for j in JOINTS]
+        Jb = dobs["boom"][which].J_at([0.1, 1.0, 10.0])
+        lines.append(f"| {r.label} | {'/'.join(f'{v:.2f}' for v in meas)} | {'/'.join(f'{v:.2f}' for v in pred)} | "
+                     f"{' / '.join(f'{abs(v):.2f}' for v in Jb)} |")
+    lines += ["", "## Designs", ""]
+    for name, per in dsum.items():
+        for j in JOINTS:
+            s = per[j]
+            lines.append(f"- {name} {j}: gamma_opt {s['gamma_opt']:.4f}{' (floor-limited)' if s['floor_limited'] else ''}, "
+                         f"gamma {s['gamma']:.4f}, robust-stability index {s['rs_index']:.2f}, H-inf J bandwidth "
+                         f"{s['bandwidth_rad_s']:.2f} rad/s, |J| at 0.1/1/10 rad/s "
+                         f"{s['J']['0.1']:.3f}/{s['J']['1']:.3f}/{s['J']['10']:.3f}")
+    lines += ["", "Figures: fig12_boom.png, fig12_arm.png, fig12_bucket.png (joints), fig13_tip_path.png, "
+              "fig14_tip_error.png. Recording: reproduce.rrd (`rerun out/reproduce.rrd`).", ""]
+    return "\n".join(lines)

@@ -1,0 +1,107 @@
+"""Closed-loop scenarios: a TOML file (default ``scenarios/paper.toml``) plus ``--set`` overrides.
+
+Keys (units in ``scenarios/paper.toml`` and docs/task.md): ``trajectory.start``, ``.end``
+([x, z] m), ``.duration`` (s), ``.bucket_angle_deg``, ``.hold`` (s), ``.elbow``,
+``.reference_csv``; ``disturbance.bias``, ``.amplitude`` (N), ``.frequency`` (Hz),
+``.noise_std`` (N), ``.seed``; ``controller.kind``, ``.design``; and any plant parameter
+(``plant.payload_kg``, ``plant.bulk_modulus``, ``plant.supply_pressure``, ``boom.*``, ...).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import UserError
+from .paths import control_dir, scenarios_dir
+from .params import SECTIONS, Params, load_params
+
+CONTROLLER_KINDS = ("p", "p+ff", "p+ff+dob", "p+ff+hinf-dob")
+
+# key -> type checker / coercer
+_SCHEMA = {
+    "trajectory": {"start": "xz", "end": "xz", "duration": "pos", "bucket_angle_deg": "num", "hold": "nonneg",
+                   "elbow": "str", "reference_csv": "str"},
+    "disturbance": {"bias": "num", "amplitude": "num", "frequency": "nonneg", "noise_std": "nonneg", "seed": "int"},
+    "controller": {"kind": "str", "design": "str"},
+}
+
+
+def default_scenario_path() -> Path:
+    return scenarios_dir() / "paper.toml"
+
+
+def _check(key: str, kind: str, v: Any):
+    isnum = isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "xz":
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                            and math.isfinite(c) for c in v)):
+            raise UserError(f"{key}: expected [x, z] in metres, got {v!r}")
+        return [float(c) for c in v]
+    if kind == "str":
+        if not isinstance(v, str):
+            raise UserError(f"{key}: expected a string, got {v!r}")
+        return v
+    if kind == "int":
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise UserError(f"{key}: expected an integer, got {v!r}")
+        return v
+    if not isnum or not math.isfinite(v):
+        raise UserError(f"{key}: expected a number, got {v!r}")
+    if kind == "pos" and v <= 0:
+        raise UserError(f"{key}: must be > 0, got {v}")
+    if kind == "nonneg" and v < 0:
+        raise UserError(f"{key}: must be >= 0, got {v}")
+    return float(v)
+
+
+def load_scenario(path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """The resolved scenario as a plain dict of tables (validated; plant tables untouched)."""
+    path = Path(path) if path else default_scenario_path()
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: scenario file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: invalid TOML ({exc})") from None
+    base = tomllib.loads(default_scenario_path().read_text(encoding="utf-8"))
+    out = copy.deepcopy(base)
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise UserError(f"{path}: '{section}' must be a table")
+        out.setdefault(section, {}).update(table)
+    for key, value in (overrides or {}).items():
+        section, _, name = key.partition(".")
+        if not name:
+            raise UserError(f"{key}: expected section.name (e.g. trajectory.duration)")
+        out.setdefault(section, {})[name] = value
+    for section, table in out.items():
+        if section in _SCHEMA:
+            for name, value in list(table.items()):
+                if name not in _SCHEMA[section]:
+                    raise UserError(f"{section}.{name}: unknown key (known: {', '.join(_SCHEMA[section])})")
+                table[name] = _check(f"{section}.{name}", _SCHEMA[section][name], value)
+        elif section not in SECTIONS:
+            raise UserError(f"{section}: unknown section (trajectory, disturbance, controller, {', '.join(SECTIONS)})")
+    kind = out["controller"]["kind"]
+    if kind not in CONTROLLER_KINDS:
+        raise UserError(f"controller.kind: unknown kind '{kind}' (choose {', '.join(CONTROLLER_KINDS)})")
+    if out["trajectory"]["elbow"] not in ("down", "up"):
+        raise UserError("trajectory.elbow: must be 'down' or 'up'")
+    out["_source"] = str(path)
+    return out
+
+
+def scenario_params(scn: dict) -> Params:
+    flat = {f"{s}.{k}": v for s in SECTIONS for k, v in scn.get(s, {}).items()}
+    return load_params(None, flat)
+
+
+def default_design(kind: str) -> str:
+    """The project's best design file for a controller kind (docs/task.md says why)."""
+    if kind in ("p+ff+dob", "p+ff+hinf-dob") and (control_dir() / "tuned.toml").is_file():
+        return "tuned.toml"
+    return "paper.toml"

@@ -1,0 +1,136 @@
+"""The closed-loop task end to end: every controller kind on the paper's scenario, the CLI,
+overrides reaching the plant, bad input, and `reproduce` reaching the targets of issue 5."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from excavator_mj.scenario import CONTROLLER_KINDS, load_scenario, scenario_params
+from excavator_mj.sim import Simulator
+from excavator_mj.task import run_task
+
+ROOT = Path(__file__).resolve().parents[1]
+REQUIRED = ["tip_error_max_m", "tip_error_rms_m", "joint_error_max_rad", "valve_saturation_fraction",
+            "max_pressure_pa", "sim_time_s", "wall_time_s", "controller", "scenario"]
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    scn = load_scenario()
+    return {kind: run_task(scn, kind=kind) for kind in CONTROLLER_KINDS}
+
+
+def test_every_controller_kind_runs_with_complete_metrics(paper_runs):
+    for kind, r in paper_runs.items():
+        assert r.error is None, r.error
+        for key in REQUIRED:
+            assert key in r.metrics, (kind, key)
+        assert set(r.metrics["joint_error_max_rad"]) == {"boom", "arm", "bucket"}
+        assert r.metrics["sim_time_s"] == pytest.approx(8.0)
+        assert np.all(np.isfinite(r.record["q"]))
+
+
+def test_the_dob_beats_p_on_max_tip_error(paper_runs):
+    p = paper_runs["p"].metrics["tip_error_max_m"]
+    assert paper_runs["p+ff+dob"].metrics["tip_error_max_m"] < p
+    assert paper_runs["p+ff+hinf-dob"].metrics["tip_error_max_m"] < p
+
+
+def test_payload_raises_the_static_head_pressure_by_what_statics_predicts():
+    """Boom: an extra payload m at the bucket adds m g x (x: its horizontal distance from the
+    boom foot pin) to the boom torque; the cylinder takes it through its moment arm and the
+    initial pressure split puts dF / (A1 + A2 (A2/A1)^2) into the head chamber."""
+    scn0 = load_scenario()
+    scn1 = load_scenario(None, {"plant.payload_kg": 500.0})
+    q0 = run_task(scn0, kind="p").reference.theta[0]
+    recs = [Simulator(scenario_params(s)).run(0.01, q0=q0) for s in (scn0, scn1)]
+    sim1 = Simulator(scenario_params(scn1))
+    sim1.set_state(q0)
+    x_payload = sim1.data.xipos[sim1.model.body("payload_mass").id][0]
+    r = sim1.moment_arms(q0)[0]
+    j = scenario_params(scn1).boom
+    dF = 500.0 * 9.81 * x_payload / r
+    predicted = dF / (j.head_area + j.rod_area * (j.rod_area / j.head_area) ** 2)
+    measured = recs[1]["p1"][0, 0] - recs[0]["p1"][0, 0]
+    assert measured == pytest.approx(predicted, rel=1e-6)
+    assert measured > 0.5e6  # a real change, ~ MPa
+
+
+def test_bulk_modulus_and_supply_pressure_reach_the_plant():
+    scn = load_scenario(None, {"plant.bulk_modulus": 1.2e9, "plant.supply_pressure": 14e6,
+                               "plant.relief_pressure": 18e6})
+    sim = Simulator(scenario_params(scn))
+    assert sim.hydraulics.bulk == 1.2e9 and sim.hydraulics.ps == 14e6
+    # the rod-side holding pressure follows the supply: p2 = (A2/A1)^2 (P_s - p1)
+    rec = sim.run(0.01)
+    j = sim.params.boom
+    assert rec["p2"][0, 0] == pytest.approx((j.rod_area / j.head_area) ** 2 * (14e6 - rec["p1"][0, 0]))
+
+
+def _cli(*args, cwd=ROOT):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "excavator_mj.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, env=env)
+
+
+def test_simulate_closed_loop_writes_metrics_json(tmp_path):
+    out = tmp_path / "m.json"
+    r = _cli("simulate", "--controller", "p+ff", "--set", "trajectory.duration=3.0", "--set", "trajectory.hold=0.2",
+             "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    m = json.loads(out.read_text())
+    for key in REQUIRED:
+        assert key in m
+    assert m["scenario"]["trajectory"]["duration"] == 3.0
+
+
+@pytest.mark.parametrize("sets,needle", [
+    (["trajectory.bogus=1"], "trajectory.bogus"),
+    (["trajectory.duration=\"long\""], "trajectory.duration"),
+    (["trajectory.start=[7.5]"], "trajectory.start"),
+    (["controller.kind=pid"], "controller.kind"),
+    (["trajectory.start=[12.0,-1.0]"], "out of reach"),
+    (["plant.bulk_modulus=-5"], "plant.bulk_modulus"),
+    (["nosuch.key=1"], "nosuch"),
+])
+def test_bad_scenario_input_exits_2_with_one_line_and_writes_nothing(tmp_path, sets, needle):
+    args = ["simulate", "--scenario", str(ROOT / "scenarios" / "paper.toml")]
+    for s in sets:
+        args += ["--set", s]
+    out = tmp_path / "out"
+    r = _cli(*args, "--json", str(tmp_path / "m.json"), "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_controller_kind_on_the_command_line():
+    r = _cli("simulate", "--controller", "lqr")
+    assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_reproduce_writes_everything_and_reaches_the_targets(tmp_path):
+    out = tmp_path / "out"
+    r = _cli("reproduce", "--out", str(out))
+    assert r.returncode == 0, r.stderr + r.stdout
+    for name in ("fig12_boom.png", "fig12_arm.png", "fig12_bucket.png", "fig13_tip_path.png",
+                 "fig14_tip_error.png", "report.md", "metrics.json", "reproduce.rrd"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    m = json.loads((out / "metrics.json").read_text())
+    runs = {(x["controller"], x["design"]): x for x in m["runs"]}
+    assert {k for k, _ in runs} == set(CONTROLLER_KINDS)
+    e = {k: v["tip_error_max_m"] for k, v in runs.items()}
+    p, pff = e[("p", "paper.toml")], e[("p+ff", "paper.toml")]
+    assert pff >= 0.05, "the default load must matter for P + FF"
+    assert p > pff, "P alone must be worse than P + FF"
+    best_dob = min(v for (k, _), v in e.items() if "dob" in k)
+    assert best_dob <= 0.02 and best_dob <= pff / 3
+    assert m["best"] in {x["label"] for x in m["runs"]}
