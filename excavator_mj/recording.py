@@ -102,37 +102,38 @@ def write_rrd(
         raise UserError(f"display_rate_hz: must be a positive number of frames per second, got {display_rate_hz!r}")
     import rerun as rr
 
+    viewer = _viewer_sink(rr) if spawn else None
+    if path is None and viewer is None:
+        return None
     rec_id = str(recording_id) if recording_id is not None else uuid.uuid4().hex
-    out = _Chunks(rr, f"{application_id}\0{rec_id}")
-    models = _ModelCache(model, info)
     texts = {"scenario": scenario_text, "params": params_text, "design": design_text}
-    _log_documents(out, runs, texts)
-    layouts = []
-    for k, (label, key, record) in enumerate(runs):
-        m, qadr = models.get(record)
-        layouts.append(_log_run(out, f"/runs/{key}", label, record, m, qadr, _PALETTE[k % len(_PALETTE)],
-                                display_rate_hz, prefix=len(runs) > 1))
+    layouts = [{"ref": _finite_any(r.get("ref")), "dhat": _finite_any(r.get("dhat"))} for _, _, r in runs]
     blueprint = _blueprint(rr, runs, layouts, texts, application_id)
-
+    models = _ModelCache(model, info)
     rec = rr.RecordingStream(application_id, recording_id=rec_id, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    viewer = _viewer_sink(rr) if spawn else None
+
+    def send(sinks) -> None:
+        # chunks go out as they are built, so Rerun's encoder threads overlap with building the next
+        rec.set_sinks(*sinks, default_blueprint=blueprint)
+        try:
+            out = _Chunks(rr, f"{application_id}\0{rec_id}", rec.send_chunks)
+            _log_documents(out, runs, texts)
+            for k, (label, key, record) in enumerate(runs):
+                m, qadr = models.get(record)
+                _log_run(out, f"/runs/{key}", label, record, m, qadr, _PALETTE[k % len(_PALETTE)],
+                         display_rate_hz, prefix=len(runs) > 1)
+            rec.flush()
+        finally:
+            rec.disconnect()  # closes the file sink (footer written) before the rename
+
     if path is None:
-        if viewer is not None:
-            _send(rec, [viewer], blueprint, out.chunks)
+        send([viewer])
         return None
     with atomic_path(path, suffix=".rrd") as tmp:
-        sinks = [rr.FileSink(str(tmp))] + ([viewer] if viewer is not None else [])
-        _send(rec, sinks, blueprint, out.chunks)
+        send([rr.FileSink(str(tmp))] + ([viewer] if viewer is not None else []))
     return Path(path)
-
-
-def _send(rec, sinks, blueprint, chunks) -> None:
-    rec.set_sinks(*sinks, default_blueprint=blueprint)
-    rec.send_chunks(chunks)
-    rec.flush()
-    rec.disconnect()  # closes the file sink: the footer is written before the rename
 
 
 def _viewer_sink(rr):
@@ -188,20 +189,19 @@ def _check_record(label: str, record) -> None:
 
 # -- deterministic chunks ----------------------------------------------------------------------------
 class _Chunks:
-    """Chunks in the order they are written, with row and chunk ids from a seeded counter.
+    """Builds chunks and hands them to ``emit`` in order, with row and chunk ids from a seeded counter.
 
     Rerun ids (TUIDs) are 8 bytes of nanoseconds plus an 8-byte counter; here the first half is a
     hash of the application and recording id and the second a counter, so the same recording id
     gives the same ids and different recordings never share one.
     """
 
-    def __init__(self, rr, seed: str):
+    def __init__(self, rr, seed: str, emit):
         from rerun.chunk import Chunk
 
-        self.rr, self._chunk = rr, Chunk
+        self.rr, self._chunk, self.emit = rr, Chunk, emit
         self.hi = int.from_bytes(hashlib.sha256(seed.encode()).digest()[:8], "big") >> 1
         self.n = 0
-        self.chunks = []
 
     def _take(self, k: int) -> np.ndarray:
         ids = np.empty((k, 2), dtype=">u8")
@@ -211,8 +211,6 @@ class _Chunks:
         return ids
 
     def _add(self, chunk) -> None:
-        import pyarrow as pa
-
         batch = chunk.to_record_batch()
         n = batch.num_rows
         chunk_id = self._take(1)[0]
@@ -221,7 +219,7 @@ class _Chunks:
         meta = dict(batch.schema.metadata)
         meta[b"rerun:id"] = f"chunk_{int(chunk_id[0]):016X}{int(chunk_id[1]):016x}".encode()
         (out,) = self._chunk.from_record_batch(batch.replace_schema_metadata(meta))
-        self.chunks.append(out)
+        self.emit(out)
 
     def temporal(self, entity: str, t_ns: np.ndarray, columns) -> None:
         """Columns (``Archetype.columns(...)``) at the times ``t_ns`` [ns of sim_time]."""
@@ -371,8 +369,8 @@ def _finite_any(a) -> bool:
     return a is not None and bool(np.isfinite(a).any())
 
 
-def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, prefix: bool) -> dict:
-    """All entities of one run under ``P``; returns which optional signals exist (for the layout)."""
+def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, prefix: bool) -> None:
+    """All entities of one run under ``P``: signals at every step, the 3D scene, the meta text."""
     rr = out.rr
     t = np.asarray(record["t"], dtype=float)
     t_ns = np.round(t * 1e9).astype(np.int64)
@@ -424,7 +422,6 @@ def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, 
         _log_motion(out, W, m, qadr, record, q, tip3, tref, idx, t_ns[idx], color)
     meta = getattr(record, "meta", {}) or {}
     out.static(f"{P}/meta", rr.TextDocument(json.dumps(meta, indent=2, sort_keys=True, default=str)))
-    return {"ref": ref is not None, "dhat": dhat is not None}
 
 
 def _log_scene(out: _Chunks, W: str, m, qadr) -> None:
