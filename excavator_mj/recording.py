@@ -281,14 +281,24 @@ def _kinematics(m, qadr, Q: np.ndarray):
 
 
 def _site_path(m, qadr, Q: np.ndarray, site_id: int) -> np.ndarray:
-    """One site's world position (n, 3) along the joint-angle path ``Q``; NaN rows stay NaN."""
+    """One site's world position (n, 3) along the joint-angle path ``Q``; NaN rows stay NaN.
+
+    Forward kinematics runs once per change of ``Q`` (a reference is held between controller
+    steps, often for long stretches) and the result is held likewise.
+    """
     d = mujoco.MjData(m)
+    qpos, xpos = d.qpos, d.site_xpos
     out = np.full((len(Q), 3), np.nan)
-    for k in np.flatnonzero(np.isfinite(Q).all(axis=1)):
-        d.qpos[qadr] = Q[k]
+    finite = np.isfinite(Q).all(axis=1)
+    changed = np.ones(len(Q), dtype=bool)
+    changed[1:] = np.any(Q[1:] != Q[:-1], axis=1)
+    rows = np.flatnonzero(changed & finite)
+    for k in rows:
+        qpos[qadr] = Q[k]
         mujoco.mj_kinematics(m, d)
-        out[k] = d.site_xpos[site_id]
-    return out
+        out[k] = xpos[site_id]
+    held = np.maximum.accumulate(np.where(changed, np.arange(len(Q)), 0))  # last change at or before each row
+    return np.where(finite[:, None], out[held], np.nan)
 
 
 def _xyzw(wxyz: np.ndarray) -> np.ndarray:
@@ -487,7 +497,9 @@ def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, c
         pieces = np.split(tref, np.flatnonzero(np.diff(ok.astype(int))) + 1)
         path = [p for p in pieces if np.isfinite(p).all() and len(p) > 1]
         if path:
-            out.static(f"{T}/reference", rr.LineStrips3D(strips=path, radii=[0.015], colors=[_GREY]))
+            offsets = np.concatenate([[0], np.cumsum([len(p) for p in path])])
+            strips = rr.LineStrips3D(strips=_strips(rr, np.concatenate(path), offsets), radii=[0.015], colors=[_GREY])
+            out.static(f"{T}/reference", strips)
         out.static(f"{T}/reference_now", rr.Points3D.from_fields(radii=[0.08], colors=[_GREY]))
         now = ok[idx]
         cols = rr.Points3D.columns(positions=tref[idx][now]).partition(now.astype(int))

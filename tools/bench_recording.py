@@ -2,7 +2,8 @@
 
 Run: python tools/bench_recording.py [--duration 7] [--repeat 7] [--png docs/img/recording.png]
 Prints one JSON line. Each repeat times ``Simulator.run`` alone and ``run`` + ``write_rrd``
-(interleaved, so load from other processes hits both alike); the medians are reported. The
+(interleaved, so load from other processes hits both alike); the minima are the main numbers
+(least disturbed by other processes on a shared machine), the median ratio is given too. The
 one-off ``import rerun`` is timed separately: a CLI pays it once per process, only with --rrd.
 
 ``--png FILE`` also records the same run with a tip push and renders one frame of that
@@ -219,16 +220,16 @@ def main(argv=None) -> int:
                       scenario_text="tools/bench_recording.py: boom/arm doublets, bucket step, 12 kN tip push from 4.5 s")
             args.png.parent.mkdir(parents=True, exist_ok=True)
             render_preview(path, args.png, t_frame=min(5.5, args.duration))
-    run_s, rec_s = statistics.median(plain), statistics.median(recorded)
     print(json.dumps({
         "duration_s": args.duration,
         "samples": rec.n_samples,
         "dt_s": sim.dt,
         "repeats": args.repeat,
-        "run_s": round(run_s, 4),
-        "run_and_write_s": round(rec_s, 4),
-        "write_s": round(statistics.median(writes), 4),
-        "ratio": round(rec_s / run_s, 3),
+        "run_s": round(min(plain), 4),
+        "run_and_write_s": round(min(recorded), 4),
+        "write_s": round(min(writes), 4),
+        "ratio": round(min(recorded) / min(plain), 3),
+        "ratio_median": round(statistics.median(recorded) / statistics.median(plain), 3),
         "ratio_target": 1.2,
         "rrd_bytes": size,
         "rerun_import_s": round(import_s, 3),
