@@ -54,16 +54,28 @@ def task_figures(runs, out_dir) -> list[Path]:
         _save(fig, path)
         written.append(path)
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, (ax, ax_n) = plt.subplots(2, 1, figsize=(8, 7), gridspec_kw={"height_ratios": [3, 2]})
     ax.plot(ref.tip[:, 0], ref.tip[:, 1], color="k", lw=3, alpha=0.35, label="reference")
+    p0 = ref.tip[0]
+    span = ref.tip[-1] - p0
+    length = float(np.hypot(*span))
+    e = span / length if length > 0 else np.array([1.0, 0.0])
     for k, r in enumerate(runs):
-        ax.plot(r.record["tip"][:, 0], r.record["tip"][:, 1], ls=_STYLES[k % 6], label=r.label)
+        tip = r.record["tip"]
+        ax.plot(tip[:, 0], tip[:, 1], ls=_STYLES[k % 6], label=r.label)
+        rel = tip - p0
+        along, normal = rel @ e, rel[:, 0] * e[1] - rel[:, 1] * e[0]
+        ax_n.plot(along, normal * 100, ls=_STYLES[k % 6])
     ax.set_xlabel("tip x [m]")
     ax.set_ylabel("tip z [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title("Fig. 13: bucket tip path (start low-outward, end high-inward)")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
+    ax_n.axhline(0.0, color="k", lw=2, alpha=0.35)
+    ax_n.set_xlabel("distance along the reference line from its start [m]")
+    ax_n.set_ylabel("deviation across the line [cm]")
+    ax_n.grid(True, alpha=0.3)
     path = out / "fig13_tip_path.png"
     _save(fig, path)
     written.append(path)

@@ -49,14 +49,18 @@ class JointReference:
             return self.theta[-1], self._zero, self._zero
         return self.theta[k], self.theta_d[k], self.theta_dd[k]
 
+    def _interp(self, times, table):
+        times = np.asarray(times, dtype=float)
+        return np.stack([np.interp(times, self.t, table[:, i]) for i in range(table.shape[1])], axis=-1)
+
     def at(self, times):
-        """Reference angles (N, 3) at arbitrary times (e.g. a run record's ``t``)."""
-        idx = np.clip(np.rint(np.asarray(times) / self.period).astype(int), 0, len(self.t) - 1)
-        return self.theta[idx]
+        """Reference angles (N, 3) at arbitrary times (e.g. a run record's ``t``), interpolated
+        linearly between grid points (error ~ theta_ddot period^2 / 8, < 1e-7 rad here)."""
+        return self._interp(times, self.theta)
 
     def tip_at(self, times):
-        idx = np.clip(np.rint(np.asarray(times) / self.period).astype(int), 0, len(self.t) - 1)
-        return self.tip[idx]
+        """Cartesian tip reference (N, 2) [m] at arbitrary times."""
+        return self._interp(times, self.tip)
 
 
 def straight_line(kin: Kinematics, start, end, duration: float, bucket_angle: float, *,
