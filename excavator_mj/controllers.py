@@ -61,6 +61,7 @@ class JointController:
     def __init__(self, kind, design: Design, reference, period, dobs):
         self.kind = kind
         self.design = design
+        self.name = f"{kind} ({design.name})"
         self.period = float(period)
         self._reference = reference
         T = self.period

@@ -147,7 +147,14 @@ def _classical(table, where, default):
 
 
 def _load_plants(ref: str, origin: str, where: str) -> dict:
+    """Nominal plants from e.g. ``identified.toml``: per joint ``[boom] num = [...] den = [...]``
+    (other keys in those tables are ignored). ``ref`` is looked up as given, in ``control/``,
+    then beside the design file ``origin``."""
     path = resolve_control_file(ref)
+    if not path.is_file() and not Path(ref).is_absolute():
+        beside = Path(origin).parent / ref
+        if beside.is_file():
+            path = beside
     if not path.is_file():
         _fail(where, f"plant file '{ref}' not found (looked in the working directory and control/)")
     try:
@@ -195,7 +202,7 @@ def parse_design(data: dict, source: str = "<design>") -> Design:
     if unknown:
         _fail(f"{src}: weights.{sorted(unknown)[0]}", "unknown key; expected W1, W2")
     cdob_default = _classical(data.get("classical_dob"), f"{src}: classical_dob", (None, None))
-    external = _load_plants(plants, src, f"{src}: plants") if plants != "inline" else None
+    external = _load_plants(plants, source, f"{src}: plants") if plants != "inline" else None
     joints = {}
     for j in JOINTS:
         t = data.get(j)
