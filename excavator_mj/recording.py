@@ -22,7 +22,10 @@ import json
 import math
 import os
 import re
+import shutil
+import subprocess
 import sys
+import tempfile
 import uuid
 from pathlib import Path
 import mujoco
@@ -47,11 +50,11 @@ def add_rrd_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rrd", metavar="FILE", type=Path, default=None,
                         help="write a Rerun recording of the run(s) to FILE (open with: rerun FILE)")
     parser.add_argument("--spawn", action="store_true",
-                        help="also stream the recording to a Rerun viewer, if one can be started")
+                        help="also open the recording in a Rerun viewer, if one can be started")
 
 
 def write_from_args(args: argparse.Namespace, runs, **kwargs) -> Path | None:
-    """Write/stream ``runs`` as ``args.rrd`` / ``args.spawn`` ask; ``None`` if neither was given."""
+    """Write ``runs`` to ``args.rrd`` and/or open a viewer (``args.spawn``); ``None`` if neither was asked."""
     path, spawn = getattr(args, "rrd", None), bool(getattr(args, "spawn", False))
     if path is None and not spawn:
         return None
@@ -92,20 +95,23 @@ def write_rrd(
     the 3D geometry; ``info`` (``ModelInfo``) is optional. The texts are stored as documents.
     Body poses, cylinders and the tip force are drawn at ``display_rate_hz`` [Hz]; signals at
     every recorded step. ``recording_id`` fixes the recording id (default: a fresh random one).
-    ``spawn`` also streams to a Rerun viewer if one can be started; ``path=None`` with
-    ``spawn=True`` only streams. Returns the path written (or ``None``).
+    ``spawn`` also opens the finished file in a Rerun viewer if one can be started (with
+    ``path=None`` the file goes to the temporary directory). Returns the path written, ``None``
+    if nothing was (``path=None`` and no viewer).
     """
     runs = _check_runs(runs)
     if path is None and not spawn:
-        raise UserError("rrd: give a file to write (or spawn=True to stream to a viewer)")
+        raise UserError("rrd: give a file to write (or spawn=True to open a viewer)")
     if not (isinstance(display_rate_hz, (int, float)) and math.isfinite(display_rate_hz) and display_rate_hz > 0):
         raise UserError(f"display_rate_hz: must be a positive number of frames per second, got {display_rate_hz!r}")
-    import rerun as rr
-
-    viewer = _viewer_sink(rr) if spawn else None
+    viewer = _viewer_command() if spawn else None
     if path is None and viewer is None:
         return None
+    import rerun as rr
+
     rec_id = str(recording_id) if recording_id is not None else uuid.uuid4().hex
+    if path is None:
+        path = Path(tempfile.gettempdir()) / f"{application_id}-{rec_id}.rrd"
     texts = {"scenario": scenario_text, "params": params_text, "design": design_text}
     layouts = [{"ref": _finite_any(r.get("ref")), "dhat": _finite_any(r.get("dhat"))} for _, _, r in runs]
     blueprint = _blueprint(rr, runs, layouts, texts, application_id)
@@ -113,11 +119,9 @@ def write_rrd(
     rec = rr.RecordingStream(application_id, recording_id=rec_id, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-
-    def send(sinks) -> None:
-        # chunks go out as they are built, so Rerun's encoder threads overlap with building the next
-        rec.set_sinks(*sinks, default_blueprint=blueprint)
-        try:
+    with atomic_path(path, suffix=".rrd") as tmp:
+        rec.set_sinks(rr.FileSink(str(tmp)), default_blueprint=blueprint)
+        try:  # chunks go out as they are built: Rerun's encoder thread overlaps with building the next
             out = _Chunks(rr, f"{application_id}\0{rec_id}", rec.send_chunks)
             _log_documents(out, runs, texts)
             for k, (label, key, record) in enumerate(runs):
@@ -127,26 +131,32 @@ def write_rrd(
             rec.flush()
         finally:
             rec.disconnect()  # closes the file sink (footer written) before the rename
-
-    if path is None:
-        send([viewer])
-        return None
-    with atomic_path(path, suffix=".rrd") as tmp:
-        send([rr.FileSink(str(tmp))] + ([viewer] if viewer is not None else []))
+    if viewer is not None:
+        _open_viewer(viewer, Path(path))
     return Path(path)
 
 
-def _viewer_sink(rr):
-    """A gRPC sink to a freshly spawned viewer, or ``None`` (with a note on stderr) if none can start."""
+def _viewer_command() -> str | None:
+    """The Rerun viewer executable if a viewer can be started here, else ``None`` (noted on stderr)."""
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        sys.stderr.write("rerun: no display, not spawning a viewer (the .rrd file is still written)\n")
+        sys.stderr.write("rerun: no display, not starting a viewer (open the .rrd later with: rerun FILE)\n")
         return None
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(exe).is_file():
+        sys.stderr.write("rerun: no viewer executable found (pip install rerun-sdk provides `rerun`)\n")
+        return None
+    return exe
+
+
+def _open_viewer(exe: str, path: Path) -> None:
+    """Open the finished file in a detached viewer: it can neither block nor fail the run."""
     try:
-        rr.spawn(connect=False, hide_welcome_screen=True)
-    except Exception as exc:  # no viewer binary, port taken, ...
-        sys.stderr.write(f"rerun: could not start a viewer ({exc}); the .rrd file is still written\n")
-        return None
-    return rr.GrpcSink()
+        subprocess.Popen([exe, str(path)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, start_new_session=True)
+    except OSError as exc:
+        sys.stderr.write(f"rerun: could not start the viewer ({exc}); open it with: rerun {path}\n")
+        return
+    sys.stderr.write(f"rerun: opening {path} in a viewer\n")
 
 
 def _check_runs(runs) -> list[tuple[str, str, object]]:
@@ -179,7 +189,7 @@ def _check_record(label: str, record) -> None:
     for name, width in {**_REQUIRED, **_OPTIONAL}.items():
         if name not in record:
             if name in _REQUIRED:
-                raise UserError(f"runs.{label}.{name}: missing from the run record (docs/interfaces.md lists the fields)")
+                raise UserError(f"runs.{label}.{name}: missing from the run record (docs/record.md lists the fields)")
             continue
         shape = np.shape(record[name])
         if shape != ((n,) if width == 1 else (n, width)):
@@ -481,7 +491,8 @@ def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, c
         C = f"{W}/cylinders/{name}"
         out.static(C, rr.LineStrips3D.from_fields(radii=[1.3 * width, 0.6 * width],
                                                   colors=[(90, 90, 100), (200, 200, 210)]))
-        strips = rr.LineStrips3D.columns(strips=_strips(rr, points, np.arange(0, 4 * nf + 1, 2))).partition(np.full(nf, 2))
+        strips = rr.LineStrips3D.columns(strips=_strips(rr, points, np.arange(0, 4 * nf + 1, 2)))
+        strips = strips.partition(np.full(nf, 2))
         labels = rr.LineStrips3D.columns(labels=[f"{name} {v:.3f} m" for v in shown])
         out.temporal(C, td, [*strips, *labels])
 
@@ -540,7 +551,10 @@ def _blueprint(rr, runs, layouts, texts, application_id):
     keys = [key for _, key, _ in runs]
     any_ref = any(lay["ref"] for lay in layouts)
     any_dhat = any(lay["dhat"] for lay in layouts)
-    ts = lambda name, suffix: rrb.TimeSeriesView(name=name, contents=[f"/runs/{k}/{suffix}" for k in keys])  # noqa: E731
+
+    def ts(name, suffix):  # one panel, every run's entity at /runs/<key>/<suffix>
+        return rrb.TimeSeriesView(name=name, contents=[f"/runs/{k}/{suffix}" for k in keys])
+
     trace = rrb.VisibleTimeRanges([rr.VisibleTimeRange(TIMELINE, start=rr.TimeRangeBoundary.infinite(),
                                                        end=rr.TimeRangeBoundary.cursor_relative())])
     eye = rrb.EyeControls3D(position=(3.5, -16.0, 1.0), look_target=(3.5, 0.0, 0.5), eye_up=(0.0, 0.0, 1.0))
@@ -549,7 +563,8 @@ def _blueprint(rr, runs, layouts, texts, application_id):
                for label, key, _ in runs]
     left = rrb.Vertical(*views3d) if len(views3d) <= 2 else rrb.Tabs(*views3d)
     joints = rrb.Grid(*[v for j in JOINTS for v in (
-        [ts(f"{j} angle [rad]", f"joints/{j}/angle")] + ([ts(f"{j} error [rad]", f"joints/{j}/error")] if any_ref else [])
+        [ts(f"{j} angle [rad]", f"joints/{j}/angle")]
+        + ([ts(f"{j} error [rad]", f"joints/{j}/error")] if any_ref else [])
     )], grid_columns=2 if any_ref else 1, name="joints")
     cylinders = rrb.Grid(*[v for j in JOINTS for v in (
         ts(f"{j} p1, p2 [Pa]", f"cylinders/{j}/pressure"),
@@ -562,7 +577,8 @@ def _blueprint(rr, runs, layouts, texts, application_id):
     if any_ref:
         dist.append(ts("tip error [m]", "tip/error"))
     docs = [rrb.TextDocumentView(name="summary", origin="/docs/summary")]
-    docs += [rrb.TextDocumentView(name=name, origin=f"/docs/{name}") for name, text in texts.items() if text is not None]
+    docs += [rrb.TextDocumentView(name=name, origin=f"/docs/{name}") for name, text in texts.items()
+             if text is not None]
     docs += [rrb.TextDocumentView(name=f"{label}: meta", origin=f"/runs/{key}/meta") for label, key, _ in runs]
     right = rrb.Tabs(joints, cylinders, rrb.Vertical(*dist, name="tip & disturbance"), rrb.Tabs(*docs, name="about"))
     bp = rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),

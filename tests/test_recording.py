@@ -129,7 +129,8 @@ def test_signals_equal_the_record(open_run):
         np.testing.assert_array_equal(angle["t"], ns(record["t"]))
         np.testing.assert_array_equal(scalars(angle)[:, 0], record["q"][:, i])
         C = f"/runs/open/cylinders/{j}"
-        np.testing.assert_array_equal(scalars(data[f"{C}/pressure"]), np.column_stack([record["p1"][:, i], record["p2"][:, i]]))
+        pressures = np.column_stack([record["p1"][:, i], record["p2"][:, i]])
+        np.testing.assert_array_equal(scalars(data[f"{C}/pressure"]), pressures)
         np.testing.assert_array_equal(scalars(data[f"{C}/force"])[:, 0], record["force"][:, i])
         spool = scalars(data[f"{C}/spool"])
         assert spool.shape == (n, 3)
@@ -201,7 +202,8 @@ def test_closed_loop_reference_error_and_dob(sim, closed_run):
     for i, j in enumerate(JOINTS):
         angle = scalars(data[f"{P}/joints/{j}/angle"])
         np.testing.assert_array_equal(angle, np.column_stack([record["ref"][:, i], record["q"][:, i]]))
-        np.testing.assert_array_equal(scalars(data[f"{P}/joints/{j}/error"])[:, 0], record["ref"][:, i] - record["q"][:, i])
+        error = record["ref"][:, i] - record["q"][:, i]
+        np.testing.assert_array_equal(scalars(data[f"{P}/joints/{j}/error"])[:, 0], error)
     np.testing.assert_array_equal(scalars(data[f"{P}/disturbance/dhat"]), record["dhat"])
     # tip reference by forward kinematics of ref, checked with the simulator's own pose setter
     err = scalars(data[f"{P}/tip/error"])
@@ -332,6 +334,7 @@ def test_cli_arguments_and_headless_spawn(sim, tmp_path, monkeypatch, capsys):
     args = parser.parse_args(["--rrd", str(tmp_path / "cli.rrd"), "--spawn"])
     assert write_from_args(args, run, model=sim.model) == tmp_path / "cli.rrd"
     assert "no display" in capsys.readouterr().err
+    assert write_rrd(None, run, model=sim.model, spawn=True) is None  # nothing to write, no viewer
     assert "/runs/run/joints/boom/angle" in read_recording(tmp_path / "cli.rrd")
 
 

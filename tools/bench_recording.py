@@ -162,7 +162,8 @@ def render_preview(rrd: Path, png: Path, t_frame: float) -> None:
                                            (f"{P}/cylinders/boom/pressure", 1, "p2 rod", 1e-6)]),
         ("arm valve [1]", [(f"{P}/cylinders/arm/spool", 0, "command", 1), (f"{P}/cylinders/arm/spool", 1, "spool", 1),
                            (f"{P}/cylinders/arm/spool", 2, "saturated", 1)]),
-        ("tip force [kN]", [(f"{P}/disturbance/f_ext", 0, "f_ext x", 1e-3), (f"{P}/disturbance/f_ext", 1, "f_ext z", 1e-3)]),
+        ("tip force [kN]", [(f"{P}/disturbance/f_ext", 0, "f_ext x", 1e-3),
+                            (f"{P}/disturbance/f_ext", 1, "f_ext z", 1e-3)]),
     ]
     for n, (title, series) in enumerate(panels):
         a = fig.add_axes([0.60, 0.09 + (3 - n) * 0.215, 0.38, 0.17])
@@ -217,7 +218,7 @@ def main(argv=None) -> int:
         if args.png is not None:
             pic = sim.run(args.duration, command=command, f_ext=push)
             write_rrd(path, [("open-loop", pic)], model=sim.model, info=sim.info, recording_id="picture",
-                      scenario_text="tools/bench_recording.py: boom/arm doublets, bucket step, 12 kN tip push from 4.5 s")
+                      scenario_text="bench_recording.py: boom/arm doublets, bucket step, 12 kN tip push from 4.5 s")
             args.png.parent.mkdir(parents=True, exist_ok=True)
             render_preview(path, args.png, t_frame=min(5.5, args.duration))
     print(json.dumps({
