@@ -26,6 +26,20 @@ _NAN3 = [math.nan, math.nan, math.nan]
 _ZERO3 = [0.0, 0.0, 0.0]
 
 
+class _CallbackError(Exception):
+    def __init__(self, source, cause):
+        super().__init__(source)
+        self.source, self.cause = source, cause
+
+
+def _call(source, fn, *args):
+    """Call a user callable; its failure stops the run with the partial record kept."""
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001 - any fault of a callable ends the run cleanly
+        raise _CallbackError(source, exc) from exc
+
+
 class Simulator:
     """The excavator plant: ``run()`` one scenario and get a ``Record`` back."""
 
@@ -158,11 +172,12 @@ class Simulator:
                 tip = tip_xpos.tolist()
                 if controller is not None:
                     if i % ratio == 0:
-                        u = controller.step(t, np.array(q), np.array(qd), np.array(hyd.p1), np.array(hyd.p2))
+                        u = _call("controller", controller.step, t, np.array(q), np.array(qd),
+                                  np.array(hyd.p1), np.array(hyd.p2))
                         ref = getattr(controller, "ref", _NAN3)
                         dhat = getattr(controller, "dhat", _NAN3)
                 else:
-                    u = command(t)
+                    u = _call("command", command, t)
                 force = hyd.step(u, h)
                 ctrl[0], ctrl[1], ctrl[2] = force
                 if f_ext is not None:
@@ -172,7 +187,7 @@ class Simulator:
                         rx, rz = tip[0] - a[k][0], tip[2] - a[k][2]
                         vx -= qd[k] * rz
                         vz += qd[k] * rx
-                    fx, fz = f_ext(t, (tip[0], tip[2]), (vx, vz))
+                    fx, fz = _call("f_ext", f_ext, t, (tip[0], tip[2]), (vx, vz))
                     c = com.tolist()
                     xfrc[0], xfrc[2] = fx, fz
                     xfrc[4] = (tip[2] - c[2]) * fx - (tip[0] - c[0]) * fz
@@ -185,6 +200,8 @@ class Simulator:
                 if i % 100 == 0 and (bad_qacc.number or not math.isfinite(qpos[0] + qvel[0])):
                     status = f"MuJoCo reported an unstable state at t = {t:.3f} s"
                     break
+        except _CallbackError as exc:
+            status = f"{exc.source} raised at t = {i * dt:.3f} s: {type(exc.cause).__name__}: {exc.cause}"
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             status = f"hydraulics left the physical envelope at t = {i * dt:.3f} s ({exc})"
         record = Record.from_rows(rows, self._meta(meta, q0, controller))

@@ -48,6 +48,7 @@
         <joint name="boom" range="-0.523599 1.047198"/>
         <geom name="boom_heel" class="steel" fromto="0 0 0 2.6 0 0.75" size="0.22"/>
         <geom name="boom_nose" class="steel" fromto="2.6 0 0.75 5.64 0 0" size="0.2"/>
+        <geom name="boom_cyl_bracket" class="steel" fromto="2.45 0 0.5 2.587509 0 -0.456248" size="0.1"/>
         <site name="boom_cyl_b" pos="2.587509 0 -0.456248"/>
         <site name="arm_cyl_a" pos="3.047154 0 0.694751"/>
 
