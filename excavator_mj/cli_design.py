@@ -45,7 +45,10 @@ def analyse(design):
             h = dob_from_design(jd, "hinf", design.gamma_margin)
         except (HinfError, ValueError) as exc:
             raise UserError(f"{design.name}: {j}: H-infinity synthesis failed: {exc}") from exc
-        c = dob_from_design(jd, "classical", design.gamma_margin)
+        try:
+            c = dob_from_design(jd, "classical", design.gamma_margin)
+        except ValueError as exc:
+            raise UserError(f"{design.name}: {j}.classical_dob: {exc}") from exc
         dobs[j] = (h, c)
         s = h.synthesis
         Jh, Jc = h.J_at(FREQS), c.J_at(FREQS)

@@ -98,7 +98,7 @@ class DOB:
         if du != 0:
             raise ValueError("DOB with feed-through from u: algebraic loop")
         # y = Cp xp + b ; u = −d̂ = −(Cd xd + dy y) ; xp' = Ap xp + Bp (u + a)
-        np_, nd = Ap.shape[0], Ad.shape[0]
+        nd = Ad.shape[0]
         # u = −Cd xd − dy Cp xp − dy b
         Ux, Ud, Ub = -dy * Cp, -Cd, -dy * np.ones((1, 1))
         A = np.block(

@@ -150,7 +150,6 @@ def minimal_realization(A, B, C, D, tol=1e-9):
             if basis.shape[1] >= n:
                 break
             block = A @ U[:, :r]
-        k = basis.shape[1]
         return basis.T @ A @ basis, basis.T @ B, C @ basis
 
     A, B, C = controllable_part(A, B, C)

@@ -13,7 +13,7 @@ from scipy.signal import cont2discrete
 from excavator_mj import JOINTS
 from excavator_mj.controllers import KINDS, make_controller
 from excavator_mj.design import load_design
-from excavator_mj.dob import DiscreteDOB, dob_from_design
+from excavator_mj.dob import DiscreteDOB
 from excavator_mj.errors import UserError
 from excavator_mj.hinf import ss_data
 

@@ -8,7 +8,7 @@ from scipy.signal import cont2discrete
 
 from excavator_mj import dob as D
 from excavator_mj.design import load_design
-from excavator_mj.hinf import freqresp, hinf_norm, ss_data
+from excavator_mj.hinf import freqresp, ss_data
 
 PAPER = load_design("paper.toml")
 TUNED = load_design("tuned.toml")
