@@ -86,6 +86,28 @@ def _breakdown(scn, kind, design) -> dict:
     return out
 
 
+ROBUSTNESS = {  # plant changes the DOBs must survive (the designs never see them)
+    "soft oil 0.7 GPa": {"plant.bulk_modulus": 0.7e9},
+    "payload 500 kg": {"plant.payload_kg": 500.0},
+}
+
+
+def _robustness(scn, kind, design) -> dict:
+    """Max tip error [m] of the same controller on perturbed plants (None if the run stopped)."""
+    from .scenario import load_scenario as _load
+
+    out = {}
+    for label, change in ROBUSTNESS.items():
+        s = _load(scn["_source"], {**_flat(scn), **change})
+        r = run_task(s, kind=kind, design=design)
+        out[label] = None if r.error else r.metrics["tip_error_max_m"]
+    return out
+
+
+def _flat(scn) -> dict:
+    return {f"{sec}.{k}": v for sec, table in scn.items() if not sec.startswith("_") for k, v in table.items()}
+
+
 def _fmt_cm(x) -> str:
     return f"{x * 100:.2f}"
 
@@ -110,6 +132,8 @@ def run(args) -> int:
         r = run_task(scn, kind=kind, design=design)
         if not args.no_breakdown:
             r.metrics["error_breakdown_m"] = _breakdown(scn, kind, design)
+            if "dob" in kind:
+                r.metrics["robustness_tip_error_max_m"] = _robustness(scn, kind, design)
         runs.append(r)
         m = r.metrics
         _say(f"      ({k}/{len(todo)}) {r.label:32s} tip error max {_fmt_cm(m['tip_error_max_m']):>6s} cm, "
@@ -213,6 +237,15 @@ def report(scn, runs, dsum, best) -> str:
         Jb = dobs["boom"][which].J_at([0.1, 1.0, 10.0])
         lines.append(f"| {r.label} | {'/'.join(f'{v:.2f}' for v in meas)} | {'/'.join(f'{v:.2f}' for v in pred)} | "
                      f"{' / '.join(f'{abs(v):.2f}' for v in Jb)} |")
+    rob = [r for r in dob_runs if "robustness_tip_error_max_m" in r.metrics]
+    if rob:
+        lines += ["", "## Robustness: the same DOBs on plants they were not designed for", "",
+                  "| run | nominal [cm] | " + " | ".join(f"{k} [cm]" for k in ROBUSTNESS) + " |",
+                  "|---|---|" + "---|" * len(ROBUSTNESS)]
+        for r in rob:
+            vals = r.metrics["robustness_tip_error_max_m"]
+            lines.append(f"| {r.label} | {_fmt_cm(e(r))} | " + " | ".join(
+                "stopped" if vals[k] is None else _fmt_cm(vals[k]) for k in ROBUSTNESS) + " |")
     lines += ["", "## Designs", ""]
     for name, per in dsum.items():
         for j in JOINTS:
