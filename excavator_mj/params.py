@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from . import JOINTS
 from .errors import UserError
+from .fileio import read_toml
 
 
 def _p(default, unit, source, *, positive=True, lo=None, hi=None):
@@ -193,12 +193,7 @@ def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None
     flat: dict[str, Any] = {}
     if path is not None:
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UserError(f"{path}: parameter file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise UserError(f"{path}: invalid TOML ({exc})") from None
+        data = read_toml(path, "parameter file")
         for section, table in data.items():
             if not isinstance(table, dict):
                 raise UserError(f"{path}: '{section}' must be a table like [plant] or [boom]")

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from .errors import UserError
+from .fileio import read_toml
 from .paths import control_dir, scenarios_dir
 from .params import SECTIONS, Params, load_params
 
@@ -61,13 +61,8 @@ def _check(key: str, kind: str, v: Any):
 def load_scenario(path: str | Path | None = None, overrides: dict | None = None) -> dict:
     """The resolved scenario as a plain dict of tables (validated; plant tables untouched)."""
     path = Path(path) if path else default_scenario_path()
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: scenario file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{path}: invalid TOML ({exc})") from None
-    base = tomllib.loads(default_scenario_path().read_text(encoding="utf-8"))
+    data = read_toml(path, "scenario file")
+    base = read_toml(default_scenario_path(), "default scenario")
     out = copy.deepcopy(base)
     for section, table in data.items():
         if not isinstance(table, dict):
