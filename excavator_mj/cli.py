@@ -13,6 +13,7 @@ from .errors import UserError
 # name -> (module, one-line help). Add a line here to add a subcommand.
 COMMANDS = {
     "simulate": ("excavator_mj.cli_simulate", "run the plant open-loop (or closed-loop with --scenario)"),
+    "identify": ("excavator_mj.cli_identify", "identify each joint: double-step experiments, ARX, 2nd-order models -> control/identified.toml"),
     "design": ("excavator_mj.cli_design", "synthesise the H-infinity DOBs of a design and report gamma, J, robustness"),
     "reproduce": ("excavator_mj.cli_reproduce", "the main job: identify, design, run the paper's task with every controller, write figures and report"),
 }

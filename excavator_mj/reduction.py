@@ -9,7 +9,9 @@ The paper (section 3.2, Fig. 6, eqs. 9-11) replaces the high-order ARX model by
   Fitting the raw discrete response instead would read the hold's half-sample delay as extra
   plant lag and bias the fast pole;
 * the fit is a log-complex least squares (dB and phase weighted alike: 1 neper ~ 1 rad) over a
-  log-spaced band, started from a Levy linear fit. The model is written with real poles,
+  log-spaced band, started from a Levy linear fit. The default band runs from 0.1 rad/s to the
+  corner of the velocity gain (``velocity_corner``), see ``reduce_arx``; the match below
+  1 rad/s, the paper's criterion, is reported separately. The model is written with real poles,
   ``b0 / ((s + p_slow)(s + p_fast))``, so a1 = p_slow + p_fast, a0 = p_slow p_fast;
 * reported: the integrator gain b0/a1 (rad/s per unit command: for p_slow << w << p_fast,
   P ~ (b0/a1)/s), the fast pole, and the slow pole flagged unidentifiable when the record spans
@@ -134,9 +136,11 @@ class Reduced:
     fast_pole: float  # rad/s, positive (pole at -fast_pole)
     slow_pole: float  # rad/s, positive
     slow_pole_identifiable: bool | None  # None: record length unknown
-    band: tuple[float, float]  # rad/s
+    band: tuple[float, float]  # rad/s, the fitted band
     max_err_db: float  # largest |magnitude error| against the fitted response in the band
-    max_err_deg: float  # largest |phase error|
+    max_err_deg: float  # largest |phase error| in the band
+    low_err_db: float  # the same below 1 rad/s (the paper's "consistent below about 1 rad/s")
+    low_err_deg: float
 
     @property
     def integrator_gain(self) -> float:
@@ -153,6 +157,7 @@ class Reduced:
             "integrator_gain": self.integrator_gain, "fast_pole": self.fast_pole, "slow_pole": self.slow_pole,
             "slow_pole_identifiable": self.slow_pole_identifiable,
             "band": list(self.band), "max_err_db": self.max_err_db, "max_err_deg": self.max_err_deg,
+            "low_err_db": self.low_err_db, "low_err_deg": self.low_err_deg,
         }
 
 
@@ -168,18 +173,16 @@ def _levy_init(w, H):
     return b0, a1, a0
 
 
-def fit_second_order(w, H, *, record_length=None, slow_pole_floor=1e-3) -> Reduced:
-    """Fit b0 / ((s + p_slow)(s + p_fast)) to a continuous response H at w [rad/s] (log-complex LS).
+def _log_resid(w, logH):
+    def resid(x):
+        b, p1, p2 = x
+        d = np.log(b / ((1j * w + p1) * (1j * w + p2))) - logH
+        return np.concatenate([d.real, np.angle(np.exp(1j * d.imag))])
 
-    ``record_length`` [s]: duration of the identification record; with it the slow pole is
-    flagged unidentifiable when p_slow * record_length < 1. ``slow_pole_floor`` [rad/s] keeps
-    both poles in the open left half-plane.
-    """
-    w = np.asarray(w, float)
-    H = np.asarray(H, complex)
-    if w.size < 4 or np.any(~np.isfinite(H)) or np.any(H == 0):
-        raise UserError("reduction: need at least 4 finite, non-zero response points in the band")
-    floor = float(slow_pole_floor)
+    return resid
+
+
+def _initial_guess(w, H, floor):
     b0, a1, a0 = _levy_init(w, H)
     disc = a1 * a1 - 4 * a0
     if math.isfinite(b0) and b0 != 0 and a1 > 0 and a0 >= 0 and disc >= 0:
@@ -191,26 +194,54 @@ def fit_second_order(w, H, *, record_length=None, slow_pole_floor=1e-3) -> Reduc
         pf, ps = w[-1] / math.tan(lag), floor
         b0 = sgn * float(np.abs(v[0])) * pf
     ps = max(ps, floor)
-    pf = max(pf, 1.01 * ps)
+    return b0, ps, max(pf, 1.01 * ps)
+
+
+def fit_second_order(w, H, *, w_low=1.0, record_length=None, slow_pole_floor=1e-3) -> Reduced:
+    """Fit b0 / ((s + p_slow)(s + p_fast)) to a continuous response H at w [rad/s] (log-complex LS).
+
+    Two stages, so the low band keeps priority (the paper matches below about 1 rad/s):
+    (1) all three parameters on w <= ``w_low`` give the integrator gain b0/a1 and the slow pole;
+    (2) with those two held, the fast pole alone is fitted on the whole band. When the band
+    has fewer than 4 points below ``w_low`` (or none above it) a single 3-parameter fit is made.
+    ``record_length`` [s]: duration of the identification record; the slow pole is flagged
+    unidentifiable when p_slow * record_length < 1. ``slow_pole_floor`` [rad/s] keeps both
+    poles in the open left half-plane.
+    """
+    w = np.asarray(w, float)
+    H = np.asarray(H, complex)
+    if w.size < 4 or np.any(~np.isfinite(H)) or np.any(H == 0):
+        raise UserError("reduction: need at least 4 finite, non-zero response points in the band")
+    floor = float(slow_pole_floor)
     logH = np.log(H)
-
-    def resid(x):
-        b, p1, p2 = x
-        Gm = b / ((1j * w + p1) * (1j * w + p2))
-        d = np.log(Gm) - logH
-        d = d.real + 1j * np.angle(np.exp(1j * d.imag))
-        return np.concatenate([d.real, d.imag])
-
+    low = w <= w_low * (1 + 1e-12)
+    staged = low.sum() >= 4 and (~low).any()
+    sel = low if staged else np.ones_like(low)
+    x0 = _initial_guess(w[sel], H[sel], floor)
+    tight = dict(xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=2000)
     sol = optimize.least_squares(
-        resid, x0=[b0, ps, pf], bounds=([-np.inf, floor, floor], [np.inf, np.inf, np.inf]),
-        x_scale=[abs(b0), max(ps, floor), pf], xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=2000,
+        _log_resid(w[sel], logH[sel]), x0=x0, bounds=([-np.inf, floor, floor], [np.inf, np.inf, np.inf]),
+        x_scale=[abs(x0[0]), x0[1], x0[2]], **tight,
     )
     b, p1, p2 = sol.x
     ps, pf = sorted((p1, p2))
+    if staged:  # keep K = b0/a1 and p_slow; refit p_fast on the whole band (log-parameterised)
+        K = b / (ps + pf)
+        full = _log_resid(w, logH)
+
+        def resid_fast(x):
+            p = ps + math.exp(x[0])
+            return full([K * (ps + p), ps, p])
+
+        s2 = optimize.least_squares(resid_fast, x0=[math.log(max(pf - ps, 1e-6))], **tight)
+        pf = ps + math.exp(s2.x[0])
+        b = K * (ps + pf)
     Gm = b / ((1j * w + ps) * (1j * w + pf))
     ratio = Gm / H
-    err_db = float(np.max(np.abs(20 * np.log10(np.abs(ratio)))))
-    err_deg = float(np.max(np.abs(np.degrees(np.angle(ratio)))))
+    db = np.abs(20 * np.log10(np.abs(ratio)))
+    deg = np.abs(np.degrees(np.angle(ratio)))
+    low_db = float(np.max(db[low])) if low.any() else math.nan
+    low_deg = float(np.max(deg[low])) if low.any() else math.nan
     on_floor = ps <= floor * (1 + 1e-6)
     if record_length is None:
         ident = None if not on_floor else False
@@ -218,17 +249,36 @@ def fit_second_order(w, H, *, record_length=None, slow_pole_floor=1e-3) -> Reduc
         ident = bool(ps * record_length >= 1.0 and not on_floor)
     return Reduced(
         b0=float(b), a1=float(ps + pf), a0=float(ps * pf), fast_pole=float(pf), slow_pole=float(ps),
-        slow_pole_identifiable=ident, band=(float(w[0]), float(w[-1])), max_err_db=err_db, max_err_deg=err_deg,
+        slow_pole_identifiable=ident, band=(float(w[0]), float(w[-1])),
+        max_err_db=float(np.max(db)), max_err_deg=float(np.max(deg)), low_err_db=low_db, low_err_deg=low_deg,
     )
 
 
-def reduce_arx(model, band=(0.1, 1.0), n_freq=60, *, record_length=None, slow_pole_floor=1e-3) -> Reduced:
+def velocity_corner(model, *, cap=0.4, w_ref=1.0) -> float:
+    """Corner frequency [rad/s] of the model's velocity gain |j w G(j w)| (ZOH undone): the first
+    frequency above ``w_ref`` where it is 3 dB below its value at ``w_ref``; at most
+    ``cap`` x Nyquist. For G = K / (s (s/p + 1)) this is the fast pole p."""
+    top = cap * math.pi / model.dt
+    if top <= 2 * w_ref:
+        return top
+    w = np.logspace(math.log10(w_ref), math.log10(top), 400)
+    v = np.abs(zoh_free_response(model.freqresp(w), w, model.dt) * 1j * w)
+    below = np.flatnonzero(v < v[0] / math.sqrt(2))
+    return float(w[below[0]]) if below.size else float(top)
+
+
+def reduce_arx(model, band=None, n_freq=60, *, record_length=None, slow_pole_floor=1e-3) -> Reduced:
     """Reduce an ``ArxModel`` (or anything with ``freqresp(w)`` and ``dt``) to 2nd order.
 
     The ARX response on ``band`` [rad/s] (log-spaced, ``n_freq`` points) has the ZOH divided
-    out and is then fitted by ``fit_second_order``. ``record_length`` defaults to the model's
-    estimation record (n_samples * dt) when available.
+    out and is fitted by ``fit_second_order``. Default band: 0.1 rad/s up to the velocity-gain
+    corner (``velocity_corner``, at least 2 rad/s). Below 1 rad/s a fast pole at 10-34 rad/s
+    shows only as 2-6 degrees of phase, less than a nonlinear plant's low-frequency distortion,
+    so the band runs up to where that pole acts; beyond the corner the resonances a 2nd-order
+    model cannot follow are left out. ``record_length`` defaults to n_samples * dt of the model.
     """
+    if band is None:
+        band = (0.1, max(2.0, velocity_corner(model)))
     lo, hi = band
     if not (0 < lo < hi):
         raise UserError(f"reduction.band: need 0 < low < high rad/s, got {band!r}")
@@ -256,6 +306,7 @@ def average(models: list[Reduced]) -> Reduced:
     ident = None if None in flags else all(flags)
     return Reduced(
         b0=K * (ps + pf), a1=ps + pf, a0=ps * pf, fast_pole=pf, slow_pole=ps, slow_pole_identifiable=ident,
-        band=models[0].band, max_err_db=max(m.max_err_db for m in models),
-        max_err_deg=max(m.max_err_deg for m in models),
+        band=(min(m.band[0] for m in models), max(m.band[1] for m in models)),
+        max_err_db=max(m.max_err_db for m in models), max_err_deg=max(m.max_err_deg for m in models),
+        low_err_db=max(m.low_err_db for m in models), low_err_deg=max(m.low_err_deg for m in models),
     )

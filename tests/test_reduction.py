@@ -5,7 +5,7 @@ import math
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
@@ -43,9 +43,11 @@ def test_c2d_matches_python_control_and_d2c_round_trip(joint):
     dt=st.sampled_from([0.02, 0.05, 0.1]),
 )
 def test_d2c_c2d_round_trip_property(poles, zero, gain, dt):
-    """Up to 3rd order at identification rates. (At 100 Hz and 4+ clustered poles the polynomial
+    """Up to 3rd order with distinct poles at identification rates. (At 100 Hz and 4+ clustered poles the polynomial
     coefficients themselves, all near those of (z-1)^n, hold only ~1e-8 of the system: state
     space is the representation for fast rates, DESIGN 4.)"""
+    ps = sorted(poles)
+    assume(all(b > 1.2 * a for a, b in zip(ps, ps[1:])))  # repeated roots: sqrt(eps) sensitivity
     den = np.real(np.poly([-p for p in poles]))
     num = gain * (np.array([1.0, -zero]) if len(poles) > 1 else np.array([1.0]))
     G = control.tf(num, den)
@@ -126,16 +128,34 @@ def test_identify_known_continuous_plant_with_noise(joint):
     m = arx.fit_arx(ue, ye, DT, order, order, 1)
     fit, _ = arx.compare(m, uv, yv)
     assert fit > 95
-    r = reduction.reduce_arx(m, band=(0.1, 1.0))
+    r = reduction.reduce_arx(m)  # default band: 0.1 rad/s to the velocity-gain corner
     w = np.logspace(-1, 0, 50)
     ratio = r.tf(1j * w) / G(1j * w)
     assert np.max(np.abs(20 * np.log10(np.abs(ratio)))) < 0.5
     assert np.max(np.abs(np.degrees(np.angle(ratio)))) < 3.0
     assert r.integrator_gain == pytest.approx(b0 / a1, rel=0.01)
-    # the fast pole only shows as a few degrees of lag in the band: looser, but a hold left in
-    # the response (half-sample delay read as plant lag) would pull it ~45 % low for the bucket
+
+
+@pytest.mark.parametrize("joint", list(PAPER))
+def test_fast_pole_recovered_from_noise_free_doublet(joint):
+    """Without noise (ARX of the true order 2: a higher order is rank deficient on exact data and
+    refused) the fast pole comes back to 2 %; leaving the hold in the response (its half-sample
+    delay read as plant lag) pulls it low by about 1 / (1 + p T / 2)."""
+    b0, a1, a0, _ = PAPER[joint]
+    G = reduction.second_order(b0, a1, a0)
+    num, den = _coeffs(reduction.c2d(G, DT))
+    num = np.concatenate([np.zeros(len(den) - len(num)), num])
+    N = int(30 / DT)
+    u = _doublet(N, 1.0, 6.0, 0.8)
+    y = signal.lfilter(num, den, u)
+    with pytest.raises(UserError, match="larger than the data supports"):
+        arx.fit_arx(u, y, DT, 7, 7, 1)
+    m = arx.fit_arx(u, y, DT, 2, 2, 1)
     fast = max(-np.roots([1.0, a1, a0]).real)
-    assert r.fast_pole == pytest.approx(fast, rel=0.3)
+    assert reduction.reduce_arx(m).fast_pole == pytest.approx(fast, rel=0.02)
+    w = np.logspace(-1, math.log10(reduction.velocity_corner(m)), 60)
+    raw = reduction.fit_second_order(w, m.freqresp(w))  # hold not undone
+    assert raw.fast_pole < fast / (1 + fast * DT / 2) * 1.1
 
 
 def test_reduce_band_and_average():
