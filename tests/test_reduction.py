@@ -43,11 +43,12 @@ def test_c2d_matches_python_control_and_d2c_round_trip(joint):
     dt=st.sampled_from([0.02, 0.05, 0.1]),
 )
 def test_d2c_c2d_round_trip_property(poles, zero, gain, dt):
-    """Up to 3rd order with distinct poles at identification rates. (At 100 Hz and 4+ clustered poles the polynomial
+    """Up to 3rd order with distinct poles, no zero near the origin, at identification rates. (At 100 Hz and 4+ clustered poles the polynomial
     coefficients themselves, all near those of (z-1)^n, hold only ~1e-8 of the system: state
     space is the representation for fast rates, DESIGN 4.)"""
     ps = sorted(poles)
     assume(all(b > 1.2 * a for a, b in zip(ps, ps[1:])))  # repeated roots: sqrt(eps) sensitivity
+    assume(abs(zero) > 0.5)  # a zero near s = 0: the low-frequency response is a difference of near-equal terms
     den = np.real(np.poly([-p for p in poles]))
     num = gain * (np.array([1.0, -zero]) if len(poles) > 1 else np.array([1.0]))
     G = control.tf(num, den)
