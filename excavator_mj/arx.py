@@ -18,7 +18,7 @@ between samples. Any bad record (NaN, constant input, too short for the order) r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control
 import numpy as np
@@ -41,7 +41,6 @@ class ArxModel:
     cond: float  # 2-norm condition number of the column-scaled regressor
     n_samples: int  # samples in the estimation record
     loss: float  # mean squared one-step residual on the estimation data
-    extra: dict = field(default_factory=dict)
 
     @property
     def na(self) -> int:

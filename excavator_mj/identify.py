@@ -453,10 +453,8 @@ def _toml_table(name: str, table: dict) -> list[str]:
     for k, v in table.items():
         if v is None:
             continue
-        if isinstance(v, dict) and any(isinstance(x, dict) for x in v.values()) or (
-            isinstance(v, dict) and len(v) > 4
-        ):
-            subs.append((f"{name}.{k}", v))
+        if isinstance(v, dict) and (len(v) > 4 or any(isinstance(x, dict) for x in v.values())):
+            subs.append((f"{name}.{k}", v))  # a sub-table; small flat dicts stay inline
         else:
             lines.append(f"{k} = {_toml_value(v)}")
     for sub, t in subs:

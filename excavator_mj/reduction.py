@@ -10,8 +10,9 @@ The paper (section 3.2, Fig. 6, eqs. 9-11) replaces the high-order ARX model by
   plant lag and bias the fast pole;
 * the fit is a log-complex least squares (dB and phase weighted alike: 1 neper ~ 1 rad) over a
   log-spaced band, started from a Levy linear fit. The default band runs from 0.1 rad/s to the
-  corner of the velocity gain (``velocity_corner``), see ``reduce_arx``; the match below
-  1 rad/s, the paper's criterion, is reported separately. The model is written with real poles,
+  corner of the velocity gain (``velocity_corner``), fitted in two stages (the gain and slow
+  pole below 1 rad/s first, then the fast pole on the whole band; ``fit_second_order``); the
+  match below 1 rad/s, the paper's criterion, is reported separately. The model is written with real poles,
   ``b0 / ((s + p_slow)(s + p_fast))``, so a1 = p_slow + p_fast, a0 = p_slow p_fast;
 * reported: the integrator gain b0/a1 (rad/s per unit command: for p_slow << w << p_fast,
   P ~ (b0/a1)/s), the fast pole, and the slow pole flagged unidentifiable when the record spans

@@ -1,5 +1,6 @@
 """ARX least squares, simulation fit, residual tests, order selection and bad-input errors."""
 
+import control
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -117,8 +118,6 @@ def test_tf_matches_difference_equation():
     w = np.array([0.3, 2.0, 20.0])
     np.testing.assert_allclose(G(np.exp(1j * w * DT)), m.freqresp(w), rtol=1e-12)
     u = rng.standard_normal(50)
-    import control
-
     t = np.arange(50) * DT
     y_ctl = control.forced_response(G, T=t, U=u).outputs
     np.testing.assert_allclose(arx.simulate(m, u), y_ctl, atol=1e-12)
