@@ -78,11 +78,14 @@ _TABLE1 = {
     "arm": (638.0, 2.6e3, 3.03, 0.89, 14.4, 0.02, 0.01, 1.97),
     "bucket": (562.0, 6.8e2, 1.29, 0.72, 30.0, 0.017, 0.0085, 1.62),
 }
-# stroke (tools/pin_geometry.py), dead volumes head/rod, w, x_max, spool tau
+# stroke (tools/pin_geometry.py), dead volumes head/rod, w, x_max, spool tau.
+# w and tau: tools/calibrate.py (identified b0/a1 and fast pole vs paper eqs. 9-11,
+# docs/identification.md); the boom's tau is set to 20 ms, a realistic main-valve lag (the
+# calibration's 10 ms bound gives the same model: below ~20 ms the boom's lag is its hydraulics).
 _ASSUMED = {
-    "boom": (1.316, 2.0e-3, 1.5e-3, 0.0163, 0.008, 0.067),
-    "arm": (1.438, 1.5e-3, 1.2e-3, 0.0150, 0.008, 0.10),
-    "bucket": (1.134, 1.0e-3, 0.8e-3, 0.0100, 0.008, 0.030),
+    "boom": (1.316, 2.0e-3, 1.5e-3, 0.01313, 0.008, 0.020),
+    "arm": (1.438, 1.5e-3, 1.2e-3, 0.01067, 0.008, 0.100),
+    "bucket": (1.134, 1.0e-3, 0.8e-3, 0.00645, 0.008, 0.0329),
 }
 
 
