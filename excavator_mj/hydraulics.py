@@ -3,13 +3,13 @@
 Per cylinder: spool ``x`` (normalised, first-order lag behind the saturated command), a
 critically centred 4-way valve, head chamber 1 (area ``A1``) and rod chamber 2 (``A2``)::
 
-    x > 0:  q1 = k x f(P_s - p1),   q2 = k x f(p2 - P_t)       (q1 into 1, q2 out of 2)
-    x < 0:  q1 = -k|x| f(p1 - P_t), q2 = -k|x| f(P_s - p2)
+    x > 0:  q1 = k x f(P_s - p1),   q2 = r k x f(p2 - P_t)     (q1 into 1, q2 out of 2)
+    x < 0:  q1 = -k|x| f(p1 - P_t), q2 = -r k|x| f(P_s - p2)
     dp1/dt = K/V1 (q1 - A1 dh/dt),  dp2/dt = K/V2 (A2 dh/dt - q2)
     V1 = A1 (h - z) + V01,          V2 = A2 (z + S - h) + V02        (eq. 3 + dead volumes)
     F  = A1 p1 - A2 p2              (the friction -D dh/dt is the tendon damping in MuJoCo)
 
-with ``k = c_d w x_max sqrt(2/rho)`` and ``f(dp) = sign(dp) sqrt(|dp|)``, made linear below the
+with ``k = c_d w x_max sqrt(2/rho)``, ``r`` the rod-side port ratio, and ``f(dp) = sign(dp) sqrt(|dp|)``, made linear below the
 laminar transition ``dp_tr`` so its slope stays finite at dp = 0.
 
 Numerical treatment of the stiff pressure equations (docs/plant.md), per physics step:
@@ -55,6 +55,7 @@ class HydraulicCylinders:
         self.v02 = [j.dead_volume_rod for j in js]
         root = math.sqrt(2.0 / pl.density)
         self.k = [pl.discharge_coefficient * j.orifice_width * j.max_spool_stroke * root for j in js]
+        self.k_rod = [k * j.rod_port_ratio for k, j in zip(self.k, js)]  # rod-side ports
         self.spool_gain = [1.0 - math.exp(-dt / j.spool_time_constant) for j in js]
         self.sign = [1.0 if s > 0 else -1.0 for s in valve_sign]
         self.spool = [0.0, 0.0, 0.0]
@@ -68,7 +69,7 @@ class HydraulicCylinders:
         # per-cylinder constants, unpacked in one go in the hot loop
         self._consts = [
             (self.a1[i], self.a2[i], self.z[i], self.z[i] + self.stroke[i], self.v01[i], self.v02[i],
-             self.k[i], self.spool_gain[i], self.sign[i])
+             self.k[i], self.k_rod[i], self.spool_gain[i], self.sign[i])
             for i in range(3)
         ]
 
@@ -82,11 +83,11 @@ class HydraulicCylinders:
         """Chamber pressures [Pa] that hold ``force`` [N] at rest.
 
         A1 p1 - A2 p2 = F leaves one degree of freedom; we take the split a small positive valve
-        opening settles to (equal flow velocity through both orifices:
-        (P_s - p1)/A1^2 = (p2 - P_t)/A2^2), clipped to [P_t, ...] when the load is beyond it.
+        opening settles to (the same piston speed through both orifices, k2 = r k1:
+        (P_s - p1)/A1^2 = r^2 (p2 - P_t)/A2^2), clipped to [P_t, ...] when the load is beyond it.
         """
         a1, a2, ps, pt = self.a1[i], self.a2[i], self.ps, self.pt
-        r2 = (a2 / a1) ** 2
+        r2 = (a2 * self.k[i] / (a1 * self.k_rod[i])) ** 2
         p1 = (force + a2 * pt + a2 * r2 * ps) / (a1 + a2 * r2)
         p2 = pt + r2 * (ps - p1)
         if p2 < pt:
@@ -136,7 +137,7 @@ class HydraulicCylinders:
         log, orifice = math.log, self._orifice
         spool, p1s, p2s, q1s, q2s, force = self.spool, self.p1, self.p2, self.q1, self.q2, self.force
         vol1, vol2 = self._v1, self._v2
-        for i, (a1, a2, z, zs, v01, v02, k, gain, sign) in enumerate(self._consts):
+        for i, (a1, a2, z, zs, v01, v02, k, kr, gain, sign) in enumerate(self._consts):
             u = command[i]
             u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
             x = spool[i]
@@ -154,11 +155,9 @@ class HydraulicCylinders:
             if xv != 0.0:
                 c1, c2 = dt_bulk / v1, dt_bulk / v2
                 if xv > 0.0:
-                    kx = k * xv
-                    n1, n2 = orifice(p1, ps, c1 * kx), orifice(p2, pt, c2 * kx)
+                    n1, n2 = orifice(p1, ps, c1 * k * xv), orifice(p2, pt, c2 * kr * xv)
                 else:
-                    kx = -k * xv
-                    n1, n2 = orifice(p1, pt, c1 * kx), orifice(p2, ps, c2 * kx)
+                    n1, n2 = orifice(p1, pt, -c1 * k * xv), orifice(p2, ps, -c2 * kr * xv)
                 q1s[i], q2s[i] = (n1 - p1) / c1, (p2 - n2) / c2
                 p1, p2 = n1, n2
             else:

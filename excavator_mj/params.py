@@ -65,6 +65,10 @@ class JointParams:
     dead_volume_rod: float = _p(1e-3, "m^3", "assumed: hose + cylinder-end volume, rod side")
     orifice_width: float = _p(0.02, "m", "assumed: valve area gradient w (calibrated, tools/calibrate.py)")
     max_spool_stroke: float = _p(0.008, "m", "assumed: spool travel at command 1")
+    rod_port_ratio: float = _p(
+        1.0, "-", "paper eq. 1: same port width both sides (set A2/A1 for an area-matched spool)",
+        hi=1.0,
+    )
     spool_time_constant: float = _p(0.05, "s", "assumed: first-order spool lag (calibrated)")
     seal_friction: float = _p(
         1000.0, "N", "assumed: Coulomb seal friction, ~1 % of the stall force A1 P_s (0 = the paper's viscous-only model)",

@@ -49,12 +49,12 @@ def _volumes(rec, params, i):
 
 # -- hydraulic lock ------------------------------------------------------------------------------------
 def test_hydraulic_lock_holds_the_machine_for_30_s():
-    """Lift the boom, close every valve, hold 30 s: < 5 mm sag, pressures balance gravity
-    (within the seal friction), oil mass of every sealed chamber conserved to 1e-6."""
+    """Lift the boom, close every valve, let the stop ring out (6 s), hold 30 s: < 5 mm sag,
+    pressures balance gravity (within the seal friction), sealed-chamber oil mass to 1e-6."""
     sim = Simulator(P)
-    rec = sim.run(33.0, command=lambda t: (0.4 if t < 1.0 else 0.0, 0.0, 0.0))
+    rec = sim.run(37.0, command=lambda t: (0.4 if t < 1.0 else 0.0, 0.0, 0.0))
     t = rec["t"]
-    settled = t >= 3.0
+    settled = t >= 7.0
     tip = rec["tip"][settled]
     sag = np.max(np.linalg.norm(tip - tip[0], axis=1))
     assert sag < 5e-3, f"tip moved {sag * 1000:.2f} mm while the valves were closed"
@@ -86,23 +86,27 @@ def test_a_sealed_chamber_conserves_oil_mass_while_moving():
 
 
 # -- steady flow ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("joint,command", [(0, 0.3), (0, -0.3), (1, 0.4), (1, -0.4), (2, 0.5)])
-def test_steady_speed_matches_the_orifice_equation(joint, command):
-    """Constant spool: the speed settles to q/A of the orifice law at the measured pressures (2 %)."""
-    sim = Simulator(P)
+@pytest.mark.parametrize("joint,command,rod_ratio", [(0, 0.3, 1.0), (0, -0.3, 1.0), (1, 0.4, 1.0), (1, -0.4, 1.0),
+                                                      (2, 0.5, 1.0), (0, 0.3, 0.5), (1, -0.4, 0.5)])
+def test_steady_speed_matches_the_orifice_equation(joint, command, rod_ratio):
+    """Constant spool: the speed settles to q/A of the orifice law at the measured pressures (2 %),
+    for the paper's equal ports and for area-matched rod ports."""
+    params = P.with_overrides({f"{n}.rod_port_ratio": rod_ratio for n in ("boom", "arm", "bucket")})
+    sim = Simulator(params)
     u = [0.0, 0.0, 0.0]
     u[joint] = command
     rec = sim.run(1.5, command=lambda t: u)
     i = -1
-    j, pl = P.joints[joint], P.plant
+    j, pl = params.joints[joint], params.plant
     x = rec["spool"][i, joint] * sim.valve_sign[joint]
     k = pl.discharge_coefficient * j.orifice_width * j.max_spool_stroke * math.sqrt(2 / pl.density) * abs(x)
+    kr = k * rod_ratio
     p1, p2 = rec["p1"][i, joint], rec["p2"][i, joint]
     if x > 0:
         v_in = k * math.sqrt(pl.supply_pressure - p1) / j.head_area
-        v_out = k * math.sqrt(p2 - pl.tank_pressure) / j.rod_area
+        v_out = kr * math.sqrt(p2 - pl.tank_pressure) / j.rod_area
     else:
-        v_in = -k * math.sqrt(pl.supply_pressure - p2) / j.rod_area
+        v_in = -kr * math.sqrt(pl.supply_pressure - p2) / j.rod_area
         v_out = -k * math.sqrt(p1 - pl.tank_pressure) / j.head_area
     hd = rec["hd"][i, joint]
     assert abs(hd) > 0.02
