@@ -18,7 +18,7 @@ from .analysis import harmonic_amplitude
 from .errors import UserError
 from .fileio import write_text
 from .overrides import parse_sets
-from .paths import control_dir
+from .paths import resolve_control_file
 from .scenario import load_scenario
 from .task import run_task
 
@@ -39,15 +39,15 @@ def _say(msg: str) -> None:
 
 
 def _designs() -> list[str]:
-    names = ["paper.toml"]
-    if (control_dir() / "tuned.toml").is_file():
-        names.append("tuned.toml")
-    return names
+    """paper.toml (the paper's models and weights), identified_paper.toml (the paper's weights on
+    the plants identified here: the paper's own pipeline) and tuned.toml (the project's best)."""
+    return [n for n in ("paper.toml", "identified_paper.toml", "tuned.toml") if resolve_control_file(n).is_file()]
 
 
 def plan(designs) -> list[tuple[str, str]]:
-    """(kind, design) of every run: the P baselines with the paper's gains, each DOB kind with every design."""
-    runs = [("p", "paper.toml"), ("p+ff", "paper.toml")]
+    """(kind, design) of every run: P with the paper's gains, P + FF on each nominal model,
+    each DOB kind with every design."""
+    runs = [("p", "paper.toml")] + [("p+ff", d) for d in designs if d != "tuned.toml"]
     for kind in ("p+ff+dob", "p+ff+hinf-dob"):
         runs += [(kind, d) for d in designs]
     return runs
@@ -222,7 +222,7 @@ def report(scn, runs, dsum, best) -> str:
                      f"{_fmt_cm(e(r))} | {'/'.join(f'{math.degrees(a):.3f}' for a in harm[r.label])} | "
                      f"{r.metrics['valve_saturation_fraction'] * 100:.1f} |")
     lines += ["", "## The DOBs' attenuation of the harmonic load: measured vs designed", "",
-              f"Ratio of the harmonic error amplitude (DOB run / P + FF run) per joint beside the design's "
+              f"Ratio of the harmonic error amplitude (DOB run / P + FF run on the same nominal model) per joint beside the design's "
               f"|1 - J(j{omega:.2f})| (eq. 8: the DOB multiplies the load's effect by 1 - J).", "",
               "| run | measured boom/arm/bucket | design abs(1 - J) boom/arm/bucket | abs(J) at 0.1 / 1 / 10 rad/s (boom) |",
               "|---|---|---|---|"]
@@ -230,7 +230,8 @@ def report(scn, runs, dsum, best) -> str:
     from .design import load_design
 
     for r in dob_runs:
-        meas = [a / b if b > 0 else float("nan") for a, b in zip(harm[r.label], harm[pff.label])]
+        base = _find(runs, "p+ff", r.design) or pff  # same nominal model and gains, no DOB
+        meas = [a / b if b > 0 else float("nan") for a, b in zip(harm[r.label], harm[base.label])]
         dobs = analyse(load_design(r.design))[1]
         which = 0 if r.kind == "p+ff+hinf-dob" else 1
         pred = [abs(1 - dobs[j][which].J_at([omega])[0]) for j in JOINTS]

@@ -29,7 +29,7 @@ def scenarios_dir() -> Path:
 
 
 def resolve_control_file(name: str | Path) -> Path:
-    """A design file: as given (relative to the working directory), else the shipped one.
+    """A design file: as given, else in ``./control/`` (where ``identify`` writes), else shipped.
 
     ``"paper.toml"``, ``"control/paper.toml"`` and an absolute path all work. A name that
     matches nothing is returned as given so the caller can report it.
@@ -38,5 +38,7 @@ def resolve_control_file(name: str | Path) -> Path:
     if p.is_file():
         return p
     rel = Path(*p.parts[1:]) if p.parts and p.parts[0] == "control" else p
-    shipped = control_dir() / rel
-    return shipped if shipped.is_file() else p
+    for base in (Path.cwd() / "control", control_dir()):
+        if (base / rel).is_file():
+            return base / rel
+    return p
