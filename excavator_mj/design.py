@@ -148,13 +148,10 @@ def _classical(table, where, default):
 
 def _load_plants(ref: str, origin: str, where: str) -> dict:
     """Nominal plants from e.g. ``identified.toml``: per joint ``[boom] num = [...] den = [...]``
-    (other keys in those tables are ignored). ``ref`` is looked up as given, in ``control/``,
-    then beside the design file ``origin``."""
-    path = resolve_control_file(ref)
-    if not path.is_file() and not Path(ref).is_absolute():
-        beside = Path(origin).parent / ref
-        if beside.is_file():
-            path = beside
+    (other keys in those tables are ignored). ``ref`` is looked up beside the design file
+    ``origin`` first, then as given, in ``./control/`` and in the shipped ``control/``."""
+    beside = Path(origin).parent / ref
+    path = beside if not Path(ref).is_absolute() and beside.is_file() else resolve_control_file(ref)
     if not path.is_file():
         _fail(where, f"plant file '{ref}' not found (looked in the working directory and control/)")
     try:
