@@ -18,7 +18,7 @@ from .analysis import harmonic_amplitude
 from .errors import UserError
 from .fileio import write_text
 from .overrides import parse_sets
-from .paths import resolve_control_file
+from .paths import control_dir, resolve_control_file
 from .scenario import load_scenario
 from .task import run_task
 
@@ -64,6 +64,10 @@ def _identification(args, out: Path) -> dict | None:
     t0 = time.perf_counter()
     summary = identify.run_identification(out_toml=target, plots_dir=out / "identification")
     _say(f"      done in {time.perf_counter() - t0:.1f} s -> {target}")
+    # the design on identified plants must read these plants: keep it beside them
+    design = Path("control") / "identified_paper.toml"
+    if not design.is_file():
+        write_text(design, (control_dir() / "identified_paper.toml").read_text(encoding="utf-8"))
     return summary
 
 
