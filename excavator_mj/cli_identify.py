@@ -34,6 +34,9 @@ def add_arguments(p) -> None:
     p.add_argument("--no-reversed", action="store_true", help="skip the reversed-order diagnostic run")
     p.add_argument("--params", metavar="FILE.toml", help="plant parameter file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="plant parameter override, e.g. boom.orifice_width=0.013")
+    from .recording import add_rrd_arguments
+
+    add_rrd_arguments(p)
 
 
 def run(args) -> int:
@@ -46,10 +49,11 @@ def run(args) -> int:
     params = load_params(args.params, parse_sets(args.set))
     joints = JOINTS if args.joint == "all" else (args.joint,)
     settings = Settings(noise_std=args.noise, seed=args.seed, reversed_check=not args.no_reversed)
-    summary = run_identification(params, joints, settings, out_toml=args.out, json_path=args.json, plots_dir=args.plots)
+    summary = run_identification(params, joints, settings, out_toml=args.out, json_path=args.json, plots_dir=args.plots,
+                                 rrd_path=args.rrd)
     print(format_summary(summary))
     print(f"models -> {args.out}" + (f", summary -> {args.json}" if args.json else "")
-          + (f", figures -> {args.plots}/" if args.plots else ""))
+          + (f", figures -> {args.plots}/" if args.plots else "") + (f", recording -> {args.rrd}" if args.rrd else ""))
     return 0
 
 

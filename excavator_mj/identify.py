@@ -27,6 +27,8 @@ does not depend on the pose, so for the bucket the two poses differ by their gra
 
 from __future__ import annotations
 
+import dataclasses
+
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -60,6 +62,7 @@ class Settings:
     band: tuple[float, float] | None = None  # rad/s reduction band; None: reduction.reduce_arx default
     grid: int = 7  # grid points per other joint in the pose search
     reversed_check: bool = True  # also run the reversed-order doublet (diagnostic)
+    keep_records: bool = False  # keep each experiment's full run record (for a Rerun recording)
     orders: dict = field(default_factory=lambda: dict(PAPER_ORDERS))
 
     def check(self) -> None:
@@ -164,6 +167,7 @@ class Experiment:
     amplitude: float
     widths: tuple[float, float]  # s, first and second step
     margins: dict  # see _margins
+    record: object = field(default=None, repr=False)  # the full run Record, if settings.keep_records
 
     @property
     def duration(self) -> float:
@@ -294,6 +298,7 @@ def run_doublet(sim, joint: str, pose: Pose, settings: Settings, kind="estimatio
     return Experiment(
         joint=joint, pose=pose.name, kind=kind, dt=dt, t=np.arange(N) * dt, u=u, y=y_true + noise,
         y_true=y_true, q0=q0, amplitude=amp, widths=widths, margins=margins,
+        record=rec if settings.keep_records else None,
     )
 
 
@@ -527,7 +532,7 @@ def write_toml(path, results: dict[str, JointResult], params=None, settings: Set
 
 
 def run_identification(params=None, joints=JOINTS, settings: Settings | None = None, *, out_toml=None,
-                       json_path=None, plots_dir=None) -> dict:
+                       json_path=None, plots_dir=None, rrd_path=None) -> dict:
     """Identify ``joints``, write the TOML models / JSON summary / PNG figures that are asked for,
     and return the summary ``{joint: {"max_inertia", "min_inertia", "nominal", "paper"}}``."""
     import json
@@ -538,6 +543,8 @@ def run_identification(params=None, joints=JOINTS, settings: Settings | None = N
 
     params = params or default_params()
     settings = settings or Settings()
+    if rrd_path is not None:
+        settings = dataclasses.replace(settings, keep_records=True)
     results = identify(params, joints, settings)
     summary = _clean({j: r.summary() for j, r in results.items()})
     if out_toml is not None:
@@ -548,4 +555,11 @@ def run_identification(params=None, joints=JOINTS, settings: Settings | None = N
         from .cli_identify import write_plots
 
         write_plots(results, plots_dir)
+    if rrd_path is not None:
+        from .recording import write_rrd
+
+        runs = [(f"{j}_{pose}_{e.kind}", e.record) for j, r in results.items() for pose, pr in r.poses.items()
+                for e in (pr.est, pr.val) if e.record is not None]
+        write_rrd(rrd_path, runs, params_text=json.dumps(params.to_dict(), indent=2),
+                  recording_id="excavator_mj-identify")
     return summary
