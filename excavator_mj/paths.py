@@ -10,9 +10,15 @@ _PKG = Path(__file__).resolve().parent
 
 
 def _data_dir(name: str) -> Path:
-    for candidate in (_PKG.parent / name, _PKG / "_data" / name):
-        if candidate.is_dir():
-            return candidate
+    # an installed wheel carries its data; a source checkout (or editable install) has it at
+    # the repository root. Never look in site-packages itself: site-packages/control is
+    # python-control.
+    packaged = _PKG / "_data" / name
+    if packaged.is_dir():
+        return packaged
+    source = _PKG.parent / name
+    if (_PKG.parent / "pyproject.toml").is_file() and source.is_dir():
+        return source
     raise FileNotFoundError(f"cannot find the shipped '{name}/' directory near {_PKG}")
 
 

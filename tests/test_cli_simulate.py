@@ -86,3 +86,20 @@ def test_bad_toml_parameter_file(tmp_path):
 def test_help_lists_simulate():
     r = run_cli("--help")
     assert r.returncode == 0 and "simulate" in r.stdout
+
+
+def test_the_installed_command_finds_its_shipped_data_from_any_directory(tmp_path):
+    """models/, control/ and scenarios/ come with the package (a wheel carries them under
+    excavator_mj/_data), so the command works outside the repository too."""
+    import shutil
+
+    exe = shutil.which("excavator-mj")
+    assert exe, "the excavator-mj console script is not installed"
+    out = tmp_path / "m.json"
+    r = subprocess.run([exe, "simulate", "--controller", "p+ff+hinf-dob", "--set", "trajectory.hold=0",
+                        "--json", str(out)], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    m = json.loads(out.read_text())
+    assert m["design"] == "tuned.toml" and m["tip_error_max_m"] < 0.02
