@@ -173,6 +173,33 @@ def _find(runs, kind, design):
     return next((r for r in runs if r.kind == kind and r.design == design), None)
 
 
+def _why_paper_hinf_falls_short(runs, hp, pff, dsum, scn) -> str:
+    """The explanation, from the design's J and the recorded signals (all numbers measured here)."""
+    d = dsum["paper.toml"]
+    omega = 2 * math.pi * scn["disturbance"]["frequency"]
+    from .cli_design import analyse
+    from .design import load_design
+
+    dobs = analyse(load_design("paper.toml"))[1]
+    one_minus_j = [abs(1 - dobs[j][0].J_at([omega])[0]) for j in JOINTS]
+    bw = [d[j]["bandwidth_rad_s"] for j in JOINTS]
+    b_h, b_p = hp.metrics.get("error_breakdown_m", {}), pff.metrics.get("error_breakdown_m", {})
+    t = hp.record["t"]
+    window = (0.5, scn["trajectory"]["duration"])
+    amp = lambda r: [harmonic_amplitude(t, (r.reference.at(t) - r.record["q"])[:, i], omega, window)  # noqa: E731
+                     for i in range(3)]
+    ratio = [a / b for a, b in zip(amp(hp), amp(pff))]
+    text = (f"  Why: with W1 = 20(s+1)/(s+2), gamma_opt sits on the floor |W1(j inf)| = 20, so the synthesis barely "
+            f"shapes J; its bandwidth is {'/'.join(f'{v:.2f}' for v in bw)} rad/s (boom/arm/bucket). Too slow to "
+            f"cancel the feed-forward's model error")
+    if b_h and b_p:
+        text += f" (no-load error {_fmt_cm(b_h['no_load'])} cm vs P + FF's {_fmt_cm(b_p['no_load'])} cm)"
+    text += (f", and at the load's {omega:.2f} rad/s |1 - J| = {'/'.join(f'{v:.2f}' for v in one_minus_j)}: it "
+             f"amplifies the harmonic load instead of rejecting it (measured harmonic error ratio to P + FF: "
+             f"{'/'.join(f'{v:.2f}' for v in ratio)}).")
+    return text
+
+
 def report(scn, runs, dsum, best) -> str:
     d, tr = scn["disturbance"], scn["trajectory"]
     omega = 2 * math.pi * d["frequency"]
@@ -205,7 +232,9 @@ def report(scn, runs, dsum, best) -> str:
                  f"({'worse still' if e(p) > e(pff) else 'not worse'}), and it stays stable"
                  f"{'' if not p.error else ' -- NO: ' + p.error}.")
     lines.append(f"- H-infinity DOB with the paper's weights: {_fmt_cm(e(hp))} cm (the paper's claim <= 5 cm: "
-                 f"{'met' if e(hp) <= 0.05 else 'NOT met, see below'}).")
+                 f"{'met' if e(hp) <= 0.05 else 'NOT met'}).")
+    if e(hp) > 0.05:
+        lines.append(_why_paper_hinf_falls_short(runs, hp, pff, dsum, scn))
     lines.append(f"- Best DOB: {best_dob.label} at {_fmt_cm(e(best_dob))} cm (targets <= 2 cm: "
                  f"{'met' if e(best_dob) <= 0.02 else 'NOT met'}; <= 1/3 of P + FF = {_fmt_cm(e(pff) / 3)} cm: "
                  f"{'met' if e(best_dob) <= e(pff) / 3 else 'NOT met'}).")
