@@ -130,9 +130,9 @@ def run(args) -> int:
             f"{j} gamma_opt {per[j]['gamma_opt']:.3f}{' (floor)' if per[j]['floor_limited'] else ''}" for j in JOINTS))
 
     runs = []
-    todo = plan(designs)
-    _say(f"[3/4] task: {len(todo)} closed-loop runs of {scn['trajectory']['duration']:g} s + {scn['trajectory']['hold']:g} s hold")
-    for k, (kind, design) in enumerate(todo, 1):
+    planned = plan(designs)
+    _say(f"[3/4] task: {len(planned)} closed-loop runs of {scn['trajectory']['duration']:g} s + {scn['trajectory']['hold']:g} s hold")
+    for k, (kind, design) in enumerate(planned, 1):
         r = run_task(scn, kind=kind, design=design)
         if not args.no_breakdown:
             r.metrics["error_breakdown_m"] = _breakdown(scn, kind, design)
@@ -140,7 +140,7 @@ def run(args) -> int:
                 r.metrics["robustness_tip_error_max_m"] = _robustness(scn, kind, design)
         runs.append(r)
         m = r.metrics
-        _say(f"      ({k}/{len(todo)}) {r.label:32s} tip error max {_fmt_cm(m['tip_error_max_m']):>6s} cm, "
+        _say(f"      ({k}/{len(planned)}) {r.label:32s} tip error max {_fmt_cm(m['tip_error_max_m']):>6s} cm, "
              f"rms {_fmt_cm(m['tip_error_rms_m'])} cm" + (f"  [stopped: {r.error}]" if r.error else ""))
 
     _say("[4/4] outputs: figures, report, metrics, recording ...")
