@@ -18,6 +18,8 @@ def harmonic_amplitude(t, x, omega: float, window=(None, None)) -> float:
     hi = t[-1] if window[1] is None else window[1]
     sel = (t >= lo) & (t <= hi)
     t, x = t[sel], x[sel]
+    if t.size < 8:
+        return float("nan")  # too short a window to fit four parameters
     A = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), t - t.mean()])
     coef, *_ = np.linalg.lstsq(A, x, rcond=None)
     return float(np.hypot(coef[0], coef[1]))

@@ -5,18 +5,16 @@ one Rerun recording of all runs into ``--out`` (default ``out/``)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from . import JOINTS, recording
 from .analysis import harmonic_amplitude
-from .errors import UserError
-from .fileio import write_text
+from .fileio import check_output, write_text
 from .overrides import parse_sets
 from .paths import control_dir, resolve_control_file
 from .scenario import load_scenario
@@ -71,11 +69,17 @@ def _identification(args, out: Path) -> dict | None:
     return summary
 
 
-def _design_summary(designs) -> dict:
+@functools.lru_cache(maxsize=None)
+def _analysed(name: str):
+    """(summary, DOBs) of a design file, synthesised once per process."""
     from .cli_design import analyse
     from .design import load_design
 
-    return {name: analyse(load_design(name))[0] for name in designs}
+    return analyse(load_design(name))
+
+
+def _design_summary(designs) -> dict:
+    return {name: _analysed(name)[0] for name in designs}
 
 
 def _breakdown(scn, kind, design) -> dict:
@@ -98,11 +102,9 @@ ROBUSTNESS = {  # plant changes the DOBs must survive (the designs never see the
 
 def _robustness(scn, kind, design) -> dict:
     """Max tip error [m] of the same controller on perturbed plants (None if the run stopped)."""
-    from .scenario import load_scenario as _load
-
     out = {}
     for label, change in ROBUSTNESS.items():
-        s = _load(scn["_source"], {**_flat(scn), **change})
+        s = load_scenario(scn["_source"], {**_flat(scn), **change})
         r = run_task(s, kind=kind, design=design)
         out[label] = None if r.error else r.metrics["tip_error_max_m"]
     return out
@@ -119,6 +121,7 @@ def _fmt_cm(x) -> str:
 def run(args) -> int:
     t_start = time.perf_counter()
     out = Path(args.out)
+    check_output(out / "report.md")
     scn = load_scenario(args.scenario, parse_sets(args.set))
     ident = _identification(args, out)
 
@@ -147,7 +150,8 @@ def run(args) -> int:
     from .figures import task_figures
 
     task_figures(runs, out)
-    best = min(runs, key=lambda r: r.metrics["tip_error_max_m"])
+    finished = [r for r in runs if not r.error] or runs  # a run that stopped early cannot be best
+    best = min(finished, key=lambda r: r.metrics["tip_error_max_m"])
     metrics = {
         "runs": [{"label": r.label, **r.metrics} for r in runs],
         "best": best.label,
@@ -169,26 +173,26 @@ def run(args) -> int:
     return 0
 
 
+def _harmonics(r, omega: float, scn) -> list[float]:
+    """Amplitude [rad] of each joint's error at the load frequency over the motion."""
+    t = r.record["t"]
+    err = r.reference.at(t) - r.record["q"]
+    return [harmonic_amplitude(t, err[:, i], omega, (0.5, scn["trajectory"]["duration"])) for i in range(3)]
+
+
 def _find(runs, kind, design):
     return next((r for r in runs if r.kind == kind and r.design == design), None)
 
 
-def _why_paper_hinf_falls_short(runs, hp, pff, dsum, scn) -> str:
+def _why_paper_hinf_falls_short(hp, pff, dsum, scn) -> str:
     """The explanation, from the design's J and the recorded signals (all numbers measured here)."""
     d = dsum["paper.toml"]
     omega = 2 * math.pi * scn["disturbance"]["frequency"]
-    from .cli_design import analyse
-    from .design import load_design
-
-    dobs = analyse(load_design("paper.toml"))[1]
+    dobs = _analysed("paper.toml")[1]
     one_minus_j = [abs(1 - dobs[j][0].J_at([omega])[0]) for j in JOINTS]
     bw = [d[j]["bandwidth_rad_s"] for j in JOINTS]
     b_h, b_p = hp.metrics.get("error_breakdown_m", {}), pff.metrics.get("error_breakdown_m", {})
-    t = hp.record["t"]
-    window = (0.5, scn["trajectory"]["duration"])
-    amp = lambda r: [harmonic_amplitude(t, (r.reference.at(t) - r.record["q"])[:, i], omega, window)  # noqa: E731
-                     for i in range(3)]
-    ratio = [a / b for a, b in zip(amp(hp), amp(pff))]
+    ratio = [a / b if b > 0 else float("nan") for a, b in zip(_harmonics(hp, omega, scn), _harmonics(pff, omega, scn))]
     text = (f"  Why: with W1 = 20(s+1)/(s+2), gamma_opt sits on the floor |W1(j inf)| = 20, so the synthesis barely "
             f"shapes J; its bandwidth is {'/'.join(f'{v:.2f}' for v in bw)} rad/s (boom/arm/bucket). Too slow to "
             f"cancel the feed-forward's model error")
@@ -225,7 +229,7 @@ def report(scn, runs, dsum, best) -> str:
     p, pff = _find(runs, "p", "paper.toml"), _find(runs, "p+ff", "paper.toml")
     hp = _find(runs, "p+ff+hinf-dob", "paper.toml")
     dob_runs = [r for r in runs if "dob" in r.kind]
-    best_dob = min(dob_runs, key=lambda r: r.metrics["tip_error_max_m"])
+    best_dob = min([r for r in dob_runs if not r.error] or dob_runs, key=lambda r: r.metrics["tip_error_max_m"])
     e = lambda r: r.metrics["tip_error_max_m"]  # noqa: E731
     lines.append(f"- The load matters: P + FF without a DOB reaches {_fmt_cm(e(pff))} cm (target >= 5 cm: "
                  f"{'met' if e(pff) >= 0.05 else 'NOT met'}); P alone {_fmt_cm(e(p))} cm "
@@ -234,7 +238,7 @@ def report(scn, runs, dsum, best) -> str:
     lines.append(f"- H-infinity DOB with the paper's weights: {_fmt_cm(e(hp))} cm (the paper's claim <= 5 cm: "
                  f"{'met' if e(hp) <= 0.05 else 'NOT met'}).")
     if e(hp) > 0.05:
-        lines.append(_why_paper_hinf_falls_short(runs, hp, pff, dsum, scn))
+        lines.append(_why_paper_hinf_falls_short(hp, pff, dsum, scn))
     lines.append(f"- Best DOB: {best_dob.label} at {_fmt_cm(e(best_dob))} cm (targets <= 2 cm: "
                  f"{'met' if e(best_dob) <= 0.02 else 'NOT met'}; <= 1/3 of P + FF = {_fmt_cm(e(pff) / 3)} cm: "
                  f"{'met' if e(best_dob) <= e(pff) / 3 else 'NOT met'}).")
@@ -247,9 +251,7 @@ def report(scn, runs, dsum, best) -> str:
               "|---|---|---|---|---|---|"]
     harm = {}
     for r in runs:
-        t = r.record["t"]
-        err = r.reference.at(t) - r.record["q"]
-        harm[r.label] = [harmonic_amplitude(t, err[:, i], omega, (0.5, tr["duration"])) for i in range(3)]
+        harm[r.label] = _harmonics(r, omega, scn)
         b = r.metrics.get("error_breakdown_m", {})
         lines.append(f"| {r.label} | {_fmt_cm(b['no_load']) if b else '-'} | {_fmt_cm(b['bias_only']) if b else '-'} | "
                      f"{_fmt_cm(e(r))} | {'/'.join(f'{math.degrees(a):.3f}' for a in harm[r.label])} | "
@@ -259,13 +261,10 @@ def report(scn, runs, dsum, best) -> str:
               f"|1 - J(j{omega:.2f})| (eq. 8: the DOB multiplies the load's effect by 1 - J).", "",
               "| run | measured boom/arm/bucket | design abs(1 - J) boom/arm/bucket | abs(J) at 0.1 / 1 / 10 rad/s (boom) |",
               "|---|---|---|---|"]
-    from .cli_design import analyse
-    from .design import load_design
-
     for r in dob_runs:
         base = _find(runs, "p+ff", r.design) or pff  # same nominal model and gains, no DOB
         meas = [a / b if b > 0 else float("nan") for a, b in zip(harm[r.label], harm[base.label])]
-        dobs = analyse(load_design(r.design))[1]
+        dobs = _analysed(r.design)[1]
         which = 0 if r.kind == "p+ff+hinf-dob" else 1
         pred = [abs(1 - dobs[j][which].J_at([omega])[0]) for j in JOINTS]
         Jb = dobs["boom"][which].J_at([0.1, 1.0, 10.0])

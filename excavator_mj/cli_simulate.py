@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from . import JOINTS
 from . import recording
 from .commands import CommandTable, Doublet
 from .errors import SimulationDiverged, UserError
-from .fileio import write_text
+from .fileio import check_output, write_text
 from .overrides import parse_sets
 from .params import load_params
 from .scenario import CONTROLLER_KINDS
@@ -32,9 +33,9 @@ def add_arguments(p) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--doublet", choices=JOINTS, help="built-in double-step valve command on one joint")
     src.add_argument("--command", metavar="FILE.csv", help="valve commands: columns t,boom,arm,bucket in [-1,1], held between rows")
-    p.add_argument("--amplitude", type=float, default=0.5, help="doublet amplitude, normalised (default 0.5)")
-    p.add_argument("--width", type=float, default=1.0, help="doublet pulse width [s] (default 1.0)")
-    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time [s] (default 5)")
+    p.add_argument("--amplitude", type=float, help="doublet amplitude, normalised (default 0.5)")
+    p.add_argument("--width", type=float, help="doublet pulse width [s] (default 1.0)")
+    p.add_argument("--duration", type=float, metavar="S", help="open-loop simulated time [s] (default 5)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file ([plant], [boom], [arm], [bucket] tables)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter, e.g. plant.payload_kg=500")
     p.add_argument("--record", metavar="FILE.npz", help="write the run record (docs/record.md)")
@@ -62,10 +63,22 @@ def _summary(rec) -> str:
 
 
 def run(args) -> int:
+    for name in ("record", "json", "rrd"):
+        if getattr(args, name, None):
+            check_output(getattr(args, name))
+    if args.out:
+        check_output(Path(args.out) / "metrics.json")
     if args.scenario or args.controller:
-        if args.doublet or args.command:
-            raise UserError("--doublet/--command are open-loop; drop them to run --scenario/--controller")
+        given = [f"--{n}" for n in ("doublet", "command", "amplitude", "width", "duration") if getattr(args, n) is not None]
+        if given:
+            raise UserError(f"{', '.join(given)}: open-loop options; the scenario sets the closed loop's time "
+                            "(--set trajectory.duration=...)")
         return run_closed_loop(args)
+    if args.json or args.out:
+        raise UserError("--json/--out: closed-loop outputs; add --controller KIND or --scenario FILE (open loop: --record)")
+    args.duration = 5.0 if args.duration is None else args.duration
+    args.amplitude = 0.5 if args.amplitude is None else args.amplitude
+    args.width = 1.0 if args.width is None else args.width
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration: must be a positive number of seconds, got {args.duration}")
     params = load_params(args.params, parse_sets(args.set))
@@ -94,8 +107,6 @@ def run(args) -> int:
 
 
 def run_closed_loop(args) -> int:
-    from pathlib import Path
-
     from .figures import task_figures
     from .scenario import load_scenario
     from .task import run_task

@@ -139,7 +139,13 @@ class HydraulicCylinders:
         vol1, vol2 = self._v1, self._v2
         for i, (a1, a2, z, zs, v01, v02, k, kr, gain, sign) in enumerate(self._consts):
             u = command[i]
-            u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+            if not -1.0 <= u <= 1.0:  # saturate; NaN fails every comparison
+                if u > 1.0:
+                    u = 1.0
+                elif u < -1.0:
+                    u = -1.0
+                else:
+                    raise ValueError(f"{JOINTS[i]} valve command is {u}")
             x = spool[i]
             x += gain * (u - x)
             if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed

@@ -154,9 +154,11 @@ def apply_overrides(params: Params, overrides: dict[str, Any]) -> Params:
         scale = 1.0
         if name.endswith("_deg"):
             name, scale = name[:-4], math.pi / 180
-        valid = {f.name for f in fields(_section_type(section))}
-        if name not in valid:
-            raise UserError(f"{key}: unknown parameter in [{section}] (known: {', '.join(sorted(valid))})")
+        units = {f.name: f.metadata["unit"] for f in fields(_section_type(section))}
+        if name not in units:
+            raise UserError(f"{key}: unknown parameter in [{section}] (known: {', '.join(sorted(units))})")
+        if scale != 1.0 and units[name] != "rad":
+            raise UserError(f"{key}: only angles take a _deg suffix ({section}.{name} is in {units[name]})")
         changes.setdefault(section, {})[name] = _coerce(key, value) * scale
     new = dataclasses.replace(
         params, **{s: dataclasses.replace(getattr(params, s), **c) for s, c in changes.items()}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -67,11 +68,14 @@ class Record(dict):
     @classmethod
     def load(cls, path: str | Path) -> "Record":
         try:
-            with np.load(path, allow_pickle=False) as npz:
+            npz = np.load(path, allow_pickle=False)
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ValueError("a single array, not an .npz archive")
+            with npz:
                 arrays = {k: npz[k] for k in npz.files if k != "meta"}
                 meta = json.loads(str(npz["meta"])) if "meta" in npz.files else {}
         except FileNotFoundError:
             raise UserError(f"{path}: record file not found") from None
-        except (ValueError, OSError) as exc:
+        except (ValueError, OSError, zipfile.BadZipFile) as exc:
             raise UserError(f"{path}: not a run record ({exc})") from None
         return cls(arrays, meta)

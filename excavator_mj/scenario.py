@@ -46,8 +46,8 @@ def _check(key: str, kind: str, v: Any):
             raise UserError(f"{key}: expected a string, got {v!r}")
         return v
     if kind == "int":
-        if not isinstance(v, int) or isinstance(v, bool):
-            raise UserError(f"{key}: expected an integer, got {v!r}")
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise UserError(f"{key}: expected a non-negative integer, got {v!r}")
         return v
     if not isnum or not math.isfinite(v):
         raise UserError(f"{key}: expected a number, got {v!r}")

@@ -32,10 +32,14 @@ class _CallbackError(Exception):
         self.source, self.cause = source, cause
 
 
-def _call(source, fn, *args):
-    """Call a user callable; its failure stops the run with the partial record kept."""
+def _call(source, fn, n, *args):
+    """Call a user callable that must return ``n`` numbers; its failure (or a wrong shape)
+    stops the run with the partial record kept."""
     try:
-        return fn(*args)
+        out = fn(*args)
+        if len(out) != n:
+            raise ValueError(f"returned {len(out)} values, expected {n}")
+        return out
     except Exception as exc:  # noqa: BLE001 - any fault of a callable ends the run cleanly
         raise _CallbackError(source, exc) from exc
 
@@ -46,6 +50,11 @@ class Simulator:
     def __init__(self, params: Params | None = None, model_path=None):
         self.params = params or default_params()
         self.model, self.info = load_model(self.params, model_path)
+        # an unstable step must stop the run, not be hidden by MuJoCo's reset to qpos0
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        for name in ("joint_qpos", "joint_dof", "tendon", "actuator"):
+            if getattr(self.info, name) != (0, 1, 2):  # the hot loop reads these arrays whole
+                raise UserError(f"model: {name} must be ordered boom, arm, bucket as the first three entries")
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         self.home_q = self.info.home_q.copy()
@@ -83,10 +92,8 @@ class Simulator:
 
     def holding_forces(self, q, f_tip=(0.0, 0.0)) -> np.ndarray:
         """Cylinder forces [N] holding pose ``q`` at rest against gravity and a tip force [N]."""
-        self.set_state(q)
-        tau = self.data.qfrc_bias[list(self.info.joint_dof)].copy()
-        tau -= self.tip_jacobian(q).T @ np.asarray(f_tip, dtype=float)
-        self.set_state(q)
+        jac = self.tip_jacobian(q)  # leaves the state at q, forward-computed
+        tau = self.data.qfrc_bias[list(self.info.joint_dof)].copy() - jac.T @ np.asarray(f_tip, dtype=float)
         J = tendon_jacobian(self.model, self.data)[list(self.info.tendon)][:, list(self.info.joint_dof)]
         return np.linalg.solve(J.T, tau)
 
@@ -127,7 +134,10 @@ class Simulator:
         if f_ext is not None:
             self.set_state(q0)
             tip = self.data.site_xpos[info.tip_site]
-            f0 = tuple(float(v) for v in f_ext(0.0, (tip[0], tip[2]), (0.0, 0.0)))
+            try:
+                f0 = tuple(float(v) for v in _call("f_ext", f_ext, 2, 0.0, (tip[0], tip[2]), (0.0, 0.0)))
+            except _CallbackError as exc:
+                raise UserError(f"f_ext: fails at t = 0 ({type(exc.cause).__name__}: {exc.cause})") from None
         hold = self.holding_forces(q0, f0)
         self.set_state(q0)
         h0 = d.ten_length[list(info.tendon)].tolist()
@@ -160,6 +170,8 @@ class Simulator:
         ref, dhat = _NAN3, _NAN3
         fx = fz = 0.0
         bad_qacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        bad_ctrl = d.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
+        p1, p2, spool, q1s, q2s = hyd.p1, hyd.p2, hyd.spool, hyd.q1, hyd.q2  # updated in place
         status = None
         try:
             for i in range(n + 1):
@@ -172,12 +184,12 @@ class Simulator:
                 tip = tip_xpos.tolist()
                 if controller is not None:
                     if i % ratio == 0:
-                        u = _call("controller", controller.step, t, np.array(q), np.array(qd),
-                                  np.array(hyd.p1), np.array(hyd.p2))
+                        u = _call("controller", controller.step, 3, t, np.array(q), np.array(qd),
+                                  np.array(p1), np.array(p2))
                         ref = getattr(controller, "ref", _NAN3)
                         dhat = getattr(controller, "dhat", _NAN3)
                 else:
-                    u = _call("command", command, t)
+                    u = _call("command", command, 3, t)
                 force = hyd.step(u, h)
                 ctrl[0], ctrl[1], ctrl[2] = force
                 if f_ext is not None:
@@ -187,23 +199,25 @@ class Simulator:
                         rx, rz = tip[0] - a[k][0], tip[2] - a[k][2]
                         vx -= qd[k] * rz
                         vz += qd[k] * rx
-                    fx, fz = _call("f_ext", f_ext, t, (tip[0], tip[2]), (vx, vz))
+                    fx, fz = _call("f_ext", f_ext, 2, t, (tip[0], tip[2]), (vx, vz))
                     c = com.tolist()
                     xfrc[0], xfrc[2] = fx, fz
                     xfrc[4] = (tip[2] - c[2]) * fx - (tip[0] - c[0]) * fz
-                p1, p2 = hyd.p1, hyd.p2
                 append((t, *q, *qd, tip[0], tip[2], *h, *hd, *p1, *p2, *force,
-                        *hyd.spool, *u, fx, fz, *hyd.q1, *hyd.q2, *ref, *dhat))
+                        *spool, *u, fx, fz, *q1s, *q2s, *ref, *dhat))
                 if i == n:
                     break
                 mujoco.mj_step2(m, d)
-                if i % 100 == 0 and (bad_qacc.number or not math.isfinite(qpos[0] + qvel[0])):
+                if i % 100 == 0 and (bad_qacc.number or bad_ctrl.number or not math.isfinite(qpos[0] + qvel[0])):
                     status = f"MuJoCo reported an unstable state at t = {t:.3f} s"
                     break
         except _CallbackError as exc:
             status = f"{exc.source} raised at t = {i * dt:.3f} s: {type(exc.cause).__name__}: {exc.cause}"
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
-            status = f"hydraulics left the physical envelope at t = {i * dt:.3f} s ({exc})"
+            if bad_qacc.number:
+                status = f"MuJoCo reported an unstable state before t = {i * dt:.3f} s"
+            else:
+                status = f"hydraulics left the physical envelope at t = {i * dt:.3f} s ({exc})"
         record = Record.from_rows(rows, self._meta(meta, q0, controller))
         record["force"] -= damping * record["hd"]  # eq. 4: F = A1 p1 - A2 p2 - D dh/dt
         if status:

@@ -11,8 +11,9 @@ import numpy as np
 
 from . import JOINTS
 from .controllers import make_controller
+from .design import load_design
 from .disturbance import HarmonicLoad
-from .errors import SimulationDiverged, UserError
+from .errors import SimulationDiverged
 from .kinematics import Kinematics
 from .record import Record
 from .scenario import default_design, scenario_params
@@ -86,9 +87,9 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
     label = label or f"{kind} ({design})"
     params = params or scenario_params(scn)
     sim = Simulator(params)
-    probe = make_controller(kind, design, reference=lambda t: (np.zeros(3),) * 3)
-    reference = build_reference(scn, sim, probe.period)
-    controller = make_controller(kind, design, reference=reference, period=probe.period)
+    period = load_design(design).period
+    reference = build_reference(scn, sim, period)
+    controller = make_controller(kind, design, reference=reference, period=period)
     load = build_load(scn, reference, sim.dt)
     scn_meta = {k: v for k, v in scn.items() if not k.startswith("_")}
     t0 = time.perf_counter()
@@ -98,8 +99,6 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
                          meta={"scenario": scn_meta, "label": label, "design": design, "reference": reference.description})
     except SimulationDiverged as exc:
         record, error = exc.record, str(exc)
-    except UserError:
-        raise
     wall = time.perf_counter() - t0
     m = metrics(record, reference, kind=kind, design=design, wall_time=wall, scenario=scn_meta)
     if error:

@@ -32,6 +32,8 @@ class JointReference:
         self.t = np.asarray(t, dtype=float)
         self.theta, self.theta_d, self.theta_dd = (np.asarray(a, dtype=float) for a in (theta, theta_d, theta_dd))
         self.tip = None if tip is None else np.asarray(tip, dtype=float)  # (N, 2) Cartesian reference
+        if len(self.t) < 2:
+            raise UserError("trajectory: duration + hold is shorter than one controller period")
         self.period = float(self.t[1] - self.t[0])
         self.description = description
         self._zero = np.zeros(3)
@@ -113,6 +115,8 @@ def from_csv(path: str | Path, kin: Kinematics, *, period: float = 1e-3, hold: f
         rows = [r for r in csv.reader(path.read_text(encoding="utf-8").splitlines()) if r]
     except FileNotFoundError:
         raise UserError(f"{path}: reference file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read the reference ({exc})") from None
     header = [c.strip() for c in rows[0]] if rows else []
     if header == ["t", *JOINTS]:
         scale = 1.0
@@ -120,6 +124,9 @@ def from_csv(path: str | Path, kin: Kinematics, *, period: float = 1e-3, hold: f
         scale = math.pi / 180
     else:
         raise UserError(f"{path}:1: header must be 't,boom,arm,bucket' (rad) or 't,boom_deg,arm_deg,bucket_deg'")
+    for lineno, r in enumerate(rows[1:], start=2):
+        if len(r) != 4:
+            raise UserError(f"{path}:{lineno}: expected 4 columns, got {len(r)}")
     try:
         data = np.array([[float(c) for c in r] for r in rows[1:]])
     except ValueError:

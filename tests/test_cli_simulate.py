@@ -1,5 +1,6 @@
 """The open-loop ``excavator-mj simulate`` command: runs, records, and fails cleanly."""
 
+import math
 import subprocess
 import sys
 
@@ -103,3 +104,39 @@ def test_the_installed_command_finds_its_shipped_data_from_any_directory(tmp_pat
 
     m = json.loads(out.read_text())
     assert m["design"] == "tuned.toml" and m["tip_error_max_m"] < 0.02
+
+
+def test_faulty_callables_stop_the_run_with_the_partial_record():
+    from excavator_mj.errors import SimulationDiverged
+    from excavator_mj.sim import Simulator
+
+    sim = Simulator()
+    cases = [
+        (dict(command=lambda t: (math.nan if t > 0.1 else 0.0, 0.0, 0.0)), "valve command is nan"),
+        (dict(command=lambda t: (0.0, 0.0) if t > 0.1 else (0.0, 0.0, 0.0)), "command raised"),
+        (dict(f_ext=lambda t, x, v: (0.0, 0.0, 0.0) if t > 0.1 else (0.0, 0.0)), "f_ext raised"),
+    ]
+    for kwargs, needle in cases:
+        with pytest.raises(SimulationDiverged, match=needle) as exc:
+            sim.run(0.5, **kwargs)
+        rec = exc.value.record
+        assert rec is not None and np.all(np.isfinite(rec["p1"]))
+        assert rec["t"][-1] <= 0.11 + 1e-9
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--record", "{tmp}/adir"], "is a directory"),
+    (["--record", "{tmp}/afile/x.npz"], "is a file"),
+    (["--out", "{tmp}/o"], "--json/--out"),
+    (["--controller", "p", "--duration", "3"], "--duration"),
+    (["--set", "plant.supply_pressure_deg=5"], "only angles"),
+    (["--controller", "p", "--set", "disturbance.seed=-1"], "disturbance.seed"),
+    (["--controller", "p", "--set", "trajectory.duration=0.0001", "--set", "trajectory.hold=0"], "shorter than"),
+])
+def test_more_bad_input_exits_2_with_one_line(tmp_path, args, needle):
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("")
+    r = run_cli("simulate", *[a.format(tmp=tmp_path) for a in args])
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
