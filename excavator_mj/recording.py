@@ -198,12 +198,30 @@ def _check_record(label: str, record) -> None:
 
 
 # -- deterministic chunks ----------------------------------------------------------------------------
+_ROW_META = {b"ARROW:extension:name": b"rerun.datatypes.TUID", b"ARROW:extension:metadata": b'{"namespace":"row"}',
+             b"rerun:kind": b"control", b"rerun:is_sorted": b"true"}
+
+
+def _desc(d) -> tuple:
+    """A Rerun ComponentDescriptor as a hashable (archetype, component, component_type) triple."""
+    return (d.archetype, d.component, d.component_type)
+
+
+def _lists(values: pa.Array, lengths) -> pa.ListArray:
+    """Rows of a component column: row ``k`` holds ``lengths[k]`` consecutive ``values``."""
+    offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return pa.ListArray.from_arrays(pa.array(offsets), values)
+
+
 class _Chunks:
     """Builds chunks and hands them to ``emit`` in order, with row and chunk ids from a seeded counter.
 
     Rerun ids (TUIDs) are 8 bytes of nanoseconds plus an 8-byte counter; here the first half is a
     hash of the application and recording id and the second a counter, so the same recording id
-    gives the same ids and different recordings never share one.
+    gives the same ids and different recordings never share one. Each chunk is assembled as one
+    Arrow record batch in Rerun's chunk layout (row ids, ``sim_time``, one list column per
+    component) and converted once (``Chunk.from_record_batch``).
     """
 
     def __init__(self, rr, seed: str, emit):
@@ -212,6 +230,8 @@ class _Chunks:
         self.rr, self._chunk, self.emit = rr, Chunk, emit
         self.hi = int.from_bytes(hashlib.sha256(seed.encode()).digest()[:8], "big") >> 1
         self.n = 0
+        self._fields: dict = {}
+        self._sorbet = _sorbet_version(rr, Chunk)
 
     def _take(self, k: int) -> np.ndarray:
         ids = np.empty((k, 2), dtype=">u8")
@@ -220,27 +240,67 @@ class _Chunks:
         self.n += k
         return ids
 
-    def _add(self, chunk) -> None:
-        batch = chunk.to_record_batch()
-        n = batch.num_rows
+    def _field(self, desc: tuple, typ) -> pa.Field:
+        key = (desc, typ)
+        if key not in self._fields:
+            arch, comp, ctype = desc
+            meta = {b"rerun:component": comp.encode(), b"rerun:kind": b"data"}
+            if ctype:
+                meta[b"rerun:component_type"] = ctype.encode()
+            if arch:
+                meta[b"rerun:archetype"] = arch.encode()
+            self._fields[key] = pa.field(comp, typ, metadata=meta)
+        return self._fields[key]
+
+    def send(self, entity: str, t_ns, items) -> None:
+        """One chunk: ``items`` are ``(descriptor triple, list array)``; static if ``t_ns`` is None."""
+        n = len(items[0][1])
         chunk_id = self._take(1)[0]
         rows = pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), n, [None, pa.py_buffer(self._take(n).tobytes())])
-        batch = batch.set_column(0, batch.schema.field(0), rows)
-        meta = dict(batch.schema.metadata)
-        meta[b"rerun:id"] = f"chunk_{int(chunk_id[0]):016X}{int(chunk_id[1]):016x}".encode()
-        (out,) = self._chunk.from_record_batch(batch.replace_schema_metadata(meta))
+        fields, arrays = [pa.field("rerun.controls.RowId", pa.binary(16), nullable=False, metadata=_ROW_META)], [rows]
+        if t_ns is not None:
+            t_ns = np.asarray(t_ns, dtype=np.int64)
+            ordered = b"true" if bool(np.all(t_ns[1:] >= t_ns[:-1])) else b"false"
+            fields.append(pa.field(TIMELINE, pa.duration("ns"), metadata={
+                b"rerun:kind": b"index", b"rerun:index_name": TIMELINE.encode(), b"rerun:is_sorted": ordered}))
+            arrays.append(pa.array(t_ns.view("timedelta64[ns]")))
+        for desc, arr in items:
+            fields.append(self._field(desc, arr.type))
+            arrays.append(arr)
+        schema = pa.schema(fields, metadata={
+            b"rerun:entity_path": entity.encode(), b"sorbet:version": self._sorbet,
+            b"rerun:id": f"chunk_{int(chunk_id[0]):016X}{int(chunk_id[1]):016x}".encode()})
+        (out,) = self._chunk.from_record_batch(pa.RecordBatch.from_arrays(arrays, schema=schema))
         self.emit(out)
 
     def temporal(self, entity: str, t_ns: np.ndarray, columns) -> None:
         """Columns (``Archetype.columns(...)``) at the times ``t_ns`` [ns of sim_time]."""
         if len(t_ns):
-            times = self.rr.TimeColumn(TIMELINE, duration=t_ns.astype("timedelta64[ns]"))
-            self._add(self._chunk.from_columns(entity, [times], columns))
+            self.send(entity, t_ns, [(_desc(c.component_descriptor()), c.as_arrow_array()) for c in columns])
 
     def static(self, entity: str, archetype) -> None:
         """One archetype instance as static data (all its instances in one row)."""
-        cols = [b.partition([len(b.as_arrow_array())]) for b in archetype.as_component_batches()]
-        self._add(self._chunk.from_columns(entity, [], cols))
+        self.send(entity, None, _static_items(archetype))
+
+
+def _static_items(archetype) -> list:
+    """An archetype's components as one-row list columns (the static layout)."""
+    items = []
+    for b in archetype.as_component_batches():
+        values = b.as_arrow_array()
+        items.append((_desc(b.component_descriptor()), _lists(values, [len(values)])))
+    return items
+
+
+_SORBET: list = []
+
+
+def _sorbet_version(rr, Chunk) -> bytes:
+    """The chunk-format version tag this Rerun writes (read once from a chunk it built)."""
+    if not _SORBET:
+        probe = Chunk.from_columns("/probe", [], [rr.Scalars.columns(scalars=[0.0])][0])
+        _SORBET.append(probe.to_record_batch().schema.metadata[b"sorbet:version"])
+    return _SORBET[0]
 
 
 # -- model and kinematics ----------------------------------------------------------------------------
