@@ -461,13 +461,17 @@ def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, 
     tag = f"{label} " if prefix else ""
     shade = lambda f: tuple(int(c * f) for c in color)  # noqa: E731
 
-    def scalars(entity, values, names, colors):
-        values = np.ascontiguousarray(values, dtype=np.float64).reshape(n, len(names))
-        out.static(entity, rr.SeriesLines(names=[tag + s for s in names], colors=colors))
-        cols = rr.Scalars.columns(scalars=pa.array(values.ravel()))  # arrow in: no per-value conversion
-        if len(names) > 1:
-            cols = cols.partition(np.full(n, len(names)))
-        out.temporal(entity, t_ns, cols)
+    d_names, d_colors = _desc(rr.SeriesLines.descriptor_names()), _desc(rr.SeriesLines.descriptor_colors())
+    d_scalars = _desc(rr.Scalars.descriptor_scalars())
+
+    def scalars(entity, values, names, colors):  # arrow built directly: no per-value conversion
+        k = len(names)
+        values = np.ascontiguousarray(values, dtype=np.float64).reshape(n, k)
+        packed = [(int(r) << 24) | (int(g) << 16) | (int(b) << 8) | 255 for r, g, b in colors]
+        out.send(entity, None, [(d_colors, _lists(pa.array(packed, pa.uint32()), [k])),
+                                (d_names, _lists(pa.array([tag + s for s in names], pa.string()), [k]))])
+        if n:
+            out.send(entity, t_ns, [(d_scalars, _lists(pa.array(values.ravel()), np.full(n, k)))])
 
     # time series at every recorded step
     for i, j in enumerate(JOINTS):
