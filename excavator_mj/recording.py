@@ -508,22 +508,50 @@ def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, 
     out.static(f"{P}/meta", rr.TextDocument(json.dumps(meta, indent=2, sort_keys=True, default=str)))
 
 
-def _log_scene(out: _Chunks, W: str, m, qadr) -> None:
-    """Static: the frame convention, every geom under its body, the pose of bodies welded to the world."""
-    rr = out.rr
-    out.static(W, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+_SCENES: dict = {}  # model-content digest -> the scene's static chunks as (sub-path, items); a few kept
+_SCENE_FIELDS = ("geom_type", "geom_size", "geom_pos", "geom_quat", "geom_rgba", "geom_matid", "geom_bodyid",
+                 "geom_dataid", "mat_rgba", "body_weldid", "body_parentid", "body_pos", "body_quat", "body_jntnum",
+                 "qpos0", "mesh_vertadr", "mesh_vertnum", "mesh_faceadr", "mesh_facenum", "mesh_vert", "mesh_face",
+                 "names", "name_bodyadr", "name_geomadr")
+
+
+def _scene_key(m, qadr) -> bytes:
+    """Digest of everything the static scene is drawn from (so an edited model is redrawn)."""
+    h = hashlib.sha256(np.asarray(qadr, dtype=np.int64).tobytes())
+    for name in _SCENE_FIELDS:
+        h.update(np.ascontiguousarray(getattr(m, name)).tobytes())
+    h.update(np.asarray([*m.stat.center, m.stat.extent], dtype=float).tobytes())
+    return h.digest()
+
+
+def _scene_items(rr, m, qadr) -> list:
+    """The static scene as ``(sub-path under the world entity, items)``, built once per model content."""
+    key = _scene_key(m, qadr)
+    if key in _SCENES:
+        return _SCENES[key]
+    scene = [("", _static_items(rr.ViewCoordinates.RIGHT_HAND_Z_UP))]
     x0, xq0, _ = _kinematics(m, qadr, m.qpos0[qadr][None])
     for b in range(m.nbody):
         geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
         if not geoms:
             continue
-        B = W if b == 0 else f"{W}/{_name(m, mujoco.mjtObj.mjOBJ_BODY, b, 'body')}"  # world geoms: the floor
+        B = "" if b == 0 else f"/{_name(m, mujoco.mjtObj.mjOBJ_BODY, b, 'body')}"  # world geoms: the floor
         if b != 0 and m.body_weldid[b] == 0:  # welded to the world: its pose never changes
-            out.static(B, rr.Transform3D(translation=x0[0, b], quaternion=_xyzw(xq0[0, b])))
+            scene.append((B, _static_items(rr.Transform3D(translation=x0[0, b], quaternion=_xyzw(xq0[0, b])))))
         for g in geoms:
             arch = _geom_archetype(rr, m, g)
             if arch is not None:
-                out.static(f"{B}/{_name(m, mujoco.mjtObj.mjOBJ_GEOM, g, 'geom')}", arch)
+                scene.append((f"{B}/{_name(m, mujoco.mjtObj.mjOBJ_GEOM, g, 'geom')}", _static_items(arch)))
+    while len(_SCENES) >= 8:
+        _SCENES.pop(next(iter(_SCENES)))
+    _SCENES[key] = scene
+    return scene
+
+
+def _log_scene(out: _Chunks, W: str, m, qadr) -> None:
+    """Static: the frame convention, every geom under its body, the pose of bodies welded to the world."""
+    for sub, items in _scene_items(out.rr, m, qadr):
+        out.send(W + sub, None, items)
 
 
 def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, color) -> None:

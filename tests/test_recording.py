@@ -384,3 +384,24 @@ def test_every_primitive_geom_type_is_drawn(tmp_path):
                     .to_numpy(zero_copy_only=False), dtype=float).reshape(-1, 4)
     angle = Rotation.from_quat(quat).as_rotvec() @ np.array([0.0, -1.0, 0.0])
     np.testing.assert_allclose(angle, q[:, 0], atol=1e-6)
+
+
+def test_an_edited_model_is_redrawn_in_the_same_process(tmp_path):
+    """The static scene is reused between writes of one model, but never for a model whose geometry changed."""
+    m = mujoco.MjModel.from_xml_string(PRIMITIVES)
+    n = 3
+    z3, z2 = np.zeros((n, 3)), np.zeros((n, 2))
+    rec = Record(dict(t=np.arange(n) * 0.02, q=z3, tip=z2, p1=z3, p2=z3, force=z3, spool=z3, command=z3, f_ext=z2))
+    brick = m.geom("brick").id
+    sizes = []
+    for half in (None, [0.4, 0.5, 0.6], None):
+        if half is not None:
+            m.geom_size[brick] = half
+            m.geom_rgba[brick] = [0.0, 1.0, 0.0, 1.0]
+        write_rrd(tmp_path / "edit.rrd", [("prim", rec)], model=m, recording_id="edit")
+        s = read_recording(tmp_path / "edit.rrd")["/runs/prim/world/link/brick"]["static"]
+        sizes.append((s["Boxes3D:half_sizes"][0][0], s["Boxes3D:colors"][0][0]))
+    assert sizes[0][0] != pytest.approx(sizes[1][0])
+    assert sizes[1] == sizes[2]
+    assert sizes[1][0] == pytest.approx([0.4, 0.5, 0.6])
+    assert sizes[1][1] == 0x00FF00FF  # packed RGBA
