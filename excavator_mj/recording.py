@@ -557,6 +557,7 @@ def _log_scene(out: _Chunks, W: str, m, qadr) -> None:
 def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, color) -> None:
     """At the display frames ``idx``: body poses, cylinders, tip trace, reference marker, tip force."""
     rr = out.rr
+    d_strips, d_labels = _desc(rr.LineStrips3D.descriptor_strips()), _desc(rr.LineStrips3D.descriptor_labels())
     xpos, xquat, site = _kinematics(m, qadr, q[idx])
     nf = len(idx)
     for b in range(1, m.nbody):
@@ -583,10 +584,10 @@ def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, c
         C = f"{W}/cylinders/{name}"
         out.static(C, rr.LineStrips3D.from_fields(radii=[1.3 * width, 0.6 * width],
                                                   colors=[(90, 90, 100), (200, 200, 210)]))
-        strips = rr.LineStrips3D.columns(strips=_strips(rr, points, np.arange(0, 4 * nf + 1, 2)))
-        strips = strips.partition(np.full(nf, 2))
-        labels = rr.LineStrips3D.columns(labels=[f"{name} {v:.3f} m" for v in shown])
-        out.temporal(C, td, [*strips, *labels])
+        out.send(C, td, [  # two strips per frame (barrel, rod) and a label; arrow built directly
+            (d_strips, _lists(_strips(rr, points, np.arange(0, 4 * nf + 1, 2)), np.full(nf, 2))),
+            (d_labels, _lists(pa.array([f"{name} {v:.3f} m" for v in shown], pa.string()), np.ones(nf, int))),
+        ])
 
     T = f"{W}/tip"
     # trace: per display frame one strip with every step since the previous frame, shown cumulatively
@@ -594,7 +595,7 @@ def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, c
     take = np.concatenate([np.arange(a, b + 1) if b > a else [b, b] for a, b in zip(starts, idx)])
     offsets = np.concatenate([[0], np.cumsum(np.maximum(idx - starts + 1, 2))])
     out.static(f"{T}/trace", rr.LineStrips3D.from_fields(radii=[0.025], colors=[color]))
-    out.temporal(f"{T}/trace", td, rr.LineStrips3D.columns(strips=_strips(rr, tip3[take], offsets)))
+    out.send(f"{T}/trace", td, [(d_strips, _lists(_strips(rr, tip3[take], offsets), np.ones(nf, int)))])
     if tref is not None:
         ok = np.isfinite(tref).all(axis=1)
         pieces = np.split(tref, np.flatnonzero(np.diff(ok.astype(int))) + 1)
@@ -613,9 +614,11 @@ def _log_motion(out: _Chunks, W: str, m, qadr, record, q, tip3, tref, idx, td, c
     scale = _ARROW_LENGTH / fmax if fmax > 0 else 0.0  # m/N: the largest force of the run is _ARROW_LENGTH
     vec = np.column_stack([f[:, 0], np.zeros(nf), f[:, 1]]) * scale
     out.static(f"{T}/force", rr.Arrows3D.from_fields(radii=[0.04], colors=[(220, 30, 30)]))
-    out.temporal(f"{T}/force", td, [
-        *rr.Arrows3D.columns(origins=tip3[idx], vectors=vec),
-        *rr.Arrows3D.columns(labels=[f"f_ext {v / 1e3:.1f} kN" for v in mag]),
+    labels = pa.array([f"f_ext {v / 1e3:.1f} kN" for v in mag], pa.string())
+    out.send(f"{T}/force", td, [
+        *[(_desc(c.component_descriptor()), c.as_arrow_array()) for c in rr.Arrows3D.columns(origins=tip3[idx],
+                                                                                            vectors=vec)],
+        (_desc(rr.Arrows3D.descriptor_labels()), _lists(labels, np.ones(nf, int))),
     ])
 
 
