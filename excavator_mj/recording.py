@@ -8,8 +8,8 @@ Several runs go into ONE recording, each under ``/runs/<label>/``: the default b
 3D view per run beside time-series panels in which the runs are overlaid, so a reviewer compares
 controllers on the same axes. Units are the record's (SI, radians); every series name says its unit.
 
-Determinism: the chunks are built columnar (``Chunk.from_columns``, the ``send_columns`` layout)
-and given row and chunk ids from a counter seeded by the recording id instead of Rerun's
+Determinism: the chunks are built columnar (each one Arrow record batch in Rerun's chunk layout,
+``Chunk.from_record_batch``) and given row and chunk ids from a counter seeded by the recording id instead of Rerun's
 wall-clock-based ids, then sent with ``send_chunks``; the blueprint's view ids are derived the
 same way. What Rerun still mints per write is listed in docs/recording.md.
 """
