@@ -85,11 +85,10 @@ def _design_summary(designs) -> dict:
 def _breakdown(scn, kind, design) -> dict:
     """Max tip error with no load and with the bias only, beside the full load (m)."""
     out = {}
-    for label, dist in (("no_load", {"bias": 0.0, "amplitude": 0.0, "noise_std": 0.0}),
-                        ("bias_only", {"amplitude": 0.0, "noise_std": 0.0})):
-        s = json.loads(json.dumps({k: v for k, v in scn.items() if not k.startswith("_")}))
-        s["disturbance"].update(dist)
-        r = run_task(s, kind=kind, design=design)
+    for label, change in (("no_load", {"disturbance.bias": 0.0, "disturbance.amplitude": 0.0,
+                                       "disturbance.noise_std": 0.0}),
+                          ("bias_only", {"disturbance.amplitude": 0.0, "disturbance.noise_std": 0.0})):
+        r = run_task(_variant(scn, change), kind=kind, design=design)
         out[label] = r.metrics["tip_error_max_m"]
     return out
 
@@ -104,14 +103,15 @@ def _robustness(scn, kind, design) -> dict:
     """Max tip error [m] of the same controller on perturbed plants (None if the run stopped)."""
     out = {}
     for label, change in ROBUSTNESS.items():
-        s = load_scenario(scn["_source"], {**_flat(scn), **change})
-        r = run_task(s, kind=kind, design=design)
+        r = run_task(_variant(scn, change), kind=kind, design=design)
         out[label] = None if r.error else r.metrics["tip_error_max_m"]
     return out
 
 
-def _flat(scn) -> dict:
-    return {f"{sec}.{k}": v for sec, table in scn.items() if not sec.startswith("_") for k, v in table.items()}
+def _variant(scn, change: dict) -> dict:
+    """The scenario with dotted-key changes, resolved and validated like the original."""
+    flat = {f"{sec}.{k}": v for sec, table in scn.items() if not sec.startswith("_") for k, v in table.items()}
+    return load_scenario(scn["_source"], {**flat, **change})
 
 
 def _fmt_cm(x) -> str:
