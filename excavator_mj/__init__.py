@@ -8,3 +8,6 @@ Joint order everywhere: boom, arm, bucket.
 __version__ = "0.1.0"
 
 JOINTS = ("boom", "arm", "bucket")
+
+#: controller kinds (excavator_mj.controllers): P, P + feed-forward, + classical DOB, + H-infinity DOB
+CONTROLLER_KINDS = ("p", "p+ff", "p+ff+dob", "p+ff+hinf-dob")

@@ -55,10 +55,6 @@ class Record(dict):
     def n_samples(self) -> int:
         return len(self["t"]) if "t" in self else 0
 
-    @property
-    def fields(self):
-        return list(self.keys())
-
     def save(self, path: str | Path) -> None:
         """Atomic ``.npz``: arrays by name, ``meta`` as JSON text."""
         with atomic_path(path, suffix=".npz") as tmp:

@@ -14,12 +14,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+from . import CONTROLLER_KINDS
 from .errors import UserError
 from .fileio import read_toml
 from .paths import control_dir, scenarios_dir
 from .params import SECTIONS, Params, load_params
 
-CONTROLLER_KINDS = ("p", "p+ff", "p+ff+dob", "p+ff+hinf-dob")
 
 # key -> type checker / coercer
 _SCHEMA = {

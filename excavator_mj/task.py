@@ -87,9 +87,9 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
     label = label or f"{kind} ({design})"
     params = params or scenario_params(scn)
     sim = Simulator(params)
-    period = load_design(design).period
-    reference = build_reference(scn, sim, period)
-    controller = make_controller(kind, design, reference=reference, period=period)
+    design_data = load_design(design)  # parsed once: its rate sets the reference grid
+    reference = build_reference(scn, sim, design_data.period)
+    controller = make_controller(kind, design_data, reference=reference, period=design_data.period)
     load = build_load(scn, reference, sim.dt)
     scn_meta = {k: v for k, v in scn.items() if not k.startswith("_")}
     t0 = time.perf_counter()

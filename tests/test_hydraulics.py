@@ -3,7 +3,6 @@ convergence, abuse, and the energy balance of valve, oil, friction and multibody
 
 import math
 
-import mujoco
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings

@@ -2,16 +2,15 @@
 overrides reaching the plant, bad input, and `reproduce` reaching the targets of issue 5."""
 
 import json
-import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
+from excavator_mj.model import PAYLOAD_BODY
 from excavator_mj.scenario import CONTROLLER_KINDS, load_scenario, scenario_params
 from excavator_mj.sim import Simulator
 from excavator_mj.task import run_task
@@ -53,7 +52,7 @@ def test_payload_raises_the_static_head_pressure_by_what_statics_predicts():
     recs = [Simulator(scenario_params(s)).run(0.01, q0=q0) for s in (scn0, scn1)]
     sim1 = Simulator(scenario_params(scn1))
     sim1.set_state(q0)
-    x_payload = sim1.data.xipos[sim1.model.body("payload_mass").id][0]
+    x_payload = sim1.data.xipos[sim1.model.body(PAYLOAD_BODY).id][0]
     r = sim1.moment_arms(q0)[0]
     j = scenario_params(scn1).boom
     dF = 500.0 * 9.81 * x_payload / r
