@@ -35,7 +35,9 @@ def add_arguments(p) -> None:
     p.add_argument("--amplitude", type=float, help="doublet amplitude, normalised (default 0.5)")
     p.add_argument("--width", type=float, help="doublet pulse width [s] (default 1.0)")
     p.add_argument("--duration", type=float, metavar="S", help="open-loop simulated time [s] (default 5)")
-    p.add_argument("--params", metavar="FILE.toml", help="parameter file ([plant], [boom], [arm], [bucket] tables)")
+    p.add_argument("--params", metavar="FILE.toml|PRESET",
+                   help="parameter file or shipped preset (paper, machine): [plant], [boom], [arm], [bucket], [supply], "
+                        "[oil], [sensors] tables; closed loop: under the scenario's own plant keys")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a parameter, e.g. plant.payload_kg=500")
     p.add_argument("--record", metavar="FILE.npz", help="write the run record (docs/record.md)")
     closed = p.add_argument_group("closed loop (the trajectory task, docs/task.md)")
@@ -159,6 +161,16 @@ def summary_line(result) -> str:
     return line
 
 
+def pumps_line(pt: dict) -> str:
+    """What ``trajectory.duration = "pumps"`` resolved to, in one line."""
+    lpm = 60e3  # m^3/s -> L/min
+    peak = pt["peak_demand_m3_s"] * pt["duration_s"] / pt["pump_timed_duration_s"]  # the demand scales as 1/T
+    return (f"trajectory.duration = \"pumps\": the {pt['duration_s']:g} s path asks for {pt['peak_demand_m3_s'] * lpm:.0f} L/min "
+            f"at its peak (t = {pt['peak_time_s']:.1f} s), {'within' if pt['fits'] else 'beyond'} the "
+            f"{pt['pump_max_flow_m3_s'] * lpm:.0f} L/min of the pumps; timed to the pumps: {pt['pump_timed_duration_s']:g} s "
+            f"(peak {peak * lpm:.0f} L/min)")
+
+
 def run_closed_loop(args) -> int:
     from ..review.figures import task_figures
     from ..synthesis.design import load_design
@@ -168,12 +180,15 @@ def run_closed_loop(args) -> int:
     overrides = parse_sets(args.set)
     if args.controller:
         overrides["controller.kind"] = args.controller
-    if args.params is not None:
-        raise UserError("--params: put plant parameters into the scenario's [plant]/[boom]/... tables instead")
-    scn = load_scenario(args.scenario, overrides)
+    scn = load_scenario(args.scenario, overrides, params=args.params)
+    if "_pump_timing" in scn:
+        print(pumps_line(scn["_pump_timing"]), flush=True)
     check_run_size(scn, load_design(scn["controller"].get("design") or default_design(scn["controller"]["kind"])))
     result = run_task(scn)
     m = result.metrics
+    m["plant"] = scn.get("_plant", "paper")  # the --params preset or file the run is on
+    if "_pump_timing" in scn:
+        m["pump_timing"] = scn["_pump_timing"]
     print(summary_line(result), flush=True)
     failed = result.error is not None
     where = partial_path if failed else Path  # a failed run never replaces a good output

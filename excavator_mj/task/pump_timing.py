@@ -10,6 +10,10 @@ tracks the reference exactly: a lower bound of what a real one needs.
 A path's timing is a quintic in ``t / T``: stretching ``T`` scales every joint rate, and so
 ``Q``, by ``T0 / T`` exactly. The shortest duration whose peak fits the pumps is therefore
 ``T_min = T0 · max Q / Q_pumps``.
+
+``trajectory.duration = "pumps"`` (task/scenario.py) runs a scenario at that duration on its
+own plant's pumps (``time_to_pumps``); ``reproduce`` reports the paper plant's 7 s path against
+the ``machine`` preset's pumps (``pump_timing``).
 """
 
 from __future__ import annotations
@@ -38,40 +42,78 @@ def flow_demand(reference, sim: Simulator, every: float = 0.01) -> tuple[np.ndar
     return reference.t[idx], out
 
 
-def pump_timing(scn: dict, machine: str = "machine") -> dict:
-    """The paper task's peak flow demand against the pumps of the ``machine`` preset and the
-    shortest duration of the same path they can serve (rounded up to 0.1 s)."""
-    from ..synthesis.design import load_design
-    from .runner import build_reference
-    from .scenario import scenario_params
+#: the reference grid the demand is computed on [s] (paper.toml's controller rate, 1 kHz); the
+#: demand is sampled every 10 ms of it
+DEMAND_PERIOD = 1e-3
 
-    sim = Simulator(scenario_params(scn))
-    ref = build_reference(scn, sim, load_design("paper.toml").period)
-    t, q = flow_demand(ref, sim)
+
+def shortest_duration(duration: float, peak: float, max_flow: float) -> float:
+    """The shortest duration [s] of a path whose peak demand is ``peak`` [m³/s] at ``duration``
+    that ``max_flow`` [m³/s] of pumps can serve, rounded up to 0.1 s (the demand scales as 1/T)."""
+    return max(0.1, math.ceil(duration * peak / max_flow * 10 - 1e-9) / 10)
+
+
+def _demand_at(scn: dict, params, duration: float) -> dict:
+    """The peak of the exact-tracking demand of the scenario's line at ``duration`` on the plant
+    ``params``: its value, time and share per joint."""
+    from .runner import build_reference
+
+    tr = {**scn["trajectory"], "duration": float(duration)}
+    sim = Simulator(params)
+    t, q = flow_demand(build_reference({**scn, "trajectory": tr}, sim, DEMAND_PERIOD), sim)
     total = q.sum(axis=1)
     k = int(np.argmax(total))
-    pumps = load_params(machine).supply.max_flow
+    return {"duration_s": float(duration), "peak_demand_m3_s": float(total[k]), "peak_time_s": float(t[k]),
+            "peak_demand_per_joint_m3_s": {j: float(q[k, i]) for i, j in enumerate(JOINTS)}}
+
+
+def pump_timing(scn: dict, machine: str = "machine") -> dict:
+    """The paper task's peak flow demand against the pumps of the ``machine`` preset and the
+    shortest duration of the same path they can serve (rounded up to 0.1 s; never shorter than
+    the scenario's own duration: ``pump_timed_duration_s`` is the duration ``reproduce`` runs)."""
+    from .scenario import scenario_params
+
     duration = float(scn["trajectory"]["duration"])
-    fit = max(duration, math.ceil(duration * total[k] / pumps * 10 - 1e-9) / 10)
-    return {"duration_s": duration, "peak_demand_m3_s": float(total[k]), "peak_time_s": float(t[k]),
-            "peak_demand_per_joint_m3_s": {j: float(q[k, i]) for i, j in enumerate(JOINTS)},
-            "pump_max_flow_m3_s": float(pumps), "fits": bool(total[k] <= pumps), "pump_timed_duration_s": fit}
+    out = _demand_at(scn, scenario_params(scn), duration)
+    pumps = load_params(machine).supply.max_flow
+    fit = max(duration, shortest_duration(duration, out["peak_demand_m3_s"], pumps))
+    return {**out, "pump_max_flow_m3_s": float(pumps), "fits": bool(out["peak_demand_m3_s"] <= pumps),
+            "pump_timed_duration_s": fit}
+
+
+def time_to_pumps(scn: dict, params, duration: float) -> dict:
+    """``trajectory.duration = "pumps"``: the shortest duration (rounded up to 0.1 s; shorter
+    than ``duration`` if the path fits there) whose exact-tracking peak demand fits the pumps
+    of the scenario's own plant ``params`` (``supply.max_flow``). The demand is computed with
+    the path at ``duration`` [s] (the duration the scenario would otherwise have had) and
+    scaled by 1/T; the dict is ``pump_timing``'s plus ``supply_mode``. ``UserError`` naming the
+    key on a plant of unlimited flow (``supply.mode = "ideal"``) or a path that is not the line."""
+    from ..errors import UserError
+
+    tr = scn["trajectory"]
+    if tr.get("kind", "line") != "line":
+        raise UserError('trajectory.duration: "pumps" times the straight line; a dig cycle is timed by '
+                        "trajectory.durations (seconds)")
+    if tr.get("reference_csv"):
+        raise UserError('trajectory.duration: "pumps" times the straight line; trajectory.reference_csv '
+                        "has its own timing")
+    if params.supply.mode == "ideal":
+        raise UserError('trajectory.duration: "pumps" times the path to the plant\'s pumps, but this plant\'s '
+                        'supply is ideal (supply.mode = "ideal": unlimited flow, no shortest duration); '
+                        "use --params machine (or supply.mode = \"load_sensing\") or give seconds")
+    out = _demand_at(scn, params, duration)
+    pumps = params.supply.max_flow
+    return {**out, "pump_max_flow_m3_s": float(pumps), "fits": bool(out["peak_demand_m3_s"] <= pumps),
+            "pump_timed_duration_s": shortest_duration(duration, out["peak_demand_m3_s"], pumps),
+            "supply_mode": params.supply.mode}
 
 
 def machine_scenario(scn: dict, machine: str = "machine", duration: float | None = None) -> dict:
     """The scenario on the ``machine`` preset's plant (its tables under the scenario's own plant
     keys), optionally with another path duration."""
-    from ..fileio import read_toml
-    from ..plant.params import resolve_params_file
     from .scenario import load_scenario
 
     flat = {f"{sec}.{k}": v for sec, table in scn.items() if not sec.startswith("_") for k, v in table.items()}
-    preset = read_toml(resolve_params_file(machine), "parameter file")
-    for sec, table in preset.items():
-        for k, v in table.items():
-            flat.setdefault(f"{sec}.{k}", v)  # the scenario's own plant keys win
     if duration is not None:
         flat["trajectory.duration"] = float(duration)
-    out = load_scenario(scn["_source"], flat)
-    out["_plant"] = machine
-    return copy.deepcopy(out)
+    return copy.deepcopy(load_scenario(scn["_source"], flat, params=machine))

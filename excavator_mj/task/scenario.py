@@ -1,7 +1,9 @@
 """Closed-loop scenarios: a TOML file (default ``scenarios/paper.toml``) plus ``--set`` overrides.
 
 Keys (units in ``scenarios/paper.toml`` and docs/task.md): ``trajectory.start``, ``.end``
-([x, z] m), ``.duration`` (s), ``.bucket_angle_deg``, ``.hold`` (s), ``.elbow``,
+([x, z] m), ``.duration`` (s, or ``"pumps"``: the shortest duration the plant's pumps can serve,
+resolved at load time on a pump-fed plant such as ``--params machine``; refused on the paper's
+ideal supply), ``.bucket_angle_deg``, ``.hold`` (s), ``.elbow``,
 ``.reference_csv``; ``disturbance.bias``, ``.amplitude`` (N), ``.frequency`` (Hz),
 ``.noise_std`` (N), ``.seed``; ``controller.kind``, ``.design``; and any plant parameter
 (``plant.payload_kg``, ``plant.bulk_modulus``, ``plant.supply_pressure``, ``boom.*``, ...).
@@ -31,7 +33,7 @@ from ..plant.params import SECTIONS, Params, load_params
 # key -> type checker / coercer
 TRAJECTORY_KINDS = ("line", "dig")
 _SCHEMA = {
-    "trajectory": {"kind": "str", "start": "xz", "end": "xz", "duration": "pos", "bucket_angle_deg": "num",
+    "trajectory": {"kind": "str", "start": "xz", "end": "xz", "duration": "pos|pumps", "bucket_angle_deg": "num",
                    "hold": "nonneg", "elbow": "str", "reference_csv": "str", "waypoints": "xzlist",
                    "bucket_angles_deg": "numlist", "durations": "poslist"},
     "disturbance": {"bias": "num", "amplitude": "num", "frequency": "nonneg", "noise_std": "nonneg", "seed": "int"},
@@ -43,8 +45,20 @@ def default_scenario_path() -> Path:
     return scenarios_dir() / "paper.toml"
 
 
+#: ``trajectory.duration = "pumps"``: the shortest duration the plant's pumps can serve (resolved in
+#: ``load_scenario``, task/pump_timing.py ``time_to_pumps``)
+PUMPS = "pumps"
+
+
 def _check(key: str, kind: str, v: Any):
     isnum = isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "pos|pumps":
+        if v == PUMPS:
+            return v
+        if not isnum or not math.isfinite(v) or v <= 0:
+            raise UserError(f"{key}: expected seconds > 0 or \"{PUMPS}\" (the shortest duration the plant's pumps "
+                            f"can serve), got {v!r}")
+        return float(v)
     if kind == "xzlist":
         if not isinstance(v, list) or not v:
             raise UserError(f"{key}: expected a list of [x, z] points in metres, got {v!r}")
@@ -75,8 +89,13 @@ def _check(key: str, kind: str, v: Any):
     return float(v)
 
 
-def load_scenario(path: str | Path | None = None, overrides: dict | None = None) -> dict:
-    """The resolved scenario as a plain dict of tables (validated; plant tables untouched)."""
+def load_scenario(path: str | Path | None = None, overrides: dict | None = None, params: str | Path | None = None) -> dict:
+    """The resolved scenario as a plain dict of tables (validated; plant tables untouched).
+
+    ``params``: a parameter file or shipped preset (``"machine"``) whose tables fill the plant
+    keys the scenario file does not set (the scenario's own keys and ``overrides`` win; the
+    ``_plant`` entry names it). ``trajectory.duration = "pumps"`` is resolved here to seconds
+    (``_pump_timing`` holds the numbers) on a pump-fed plant, and refused on an ideal one."""
     path = Path(path) if path else default_scenario_path()
     data = read_toml(path, "scenario file")
     base = read_toml(default_scenario_path(), "default scenario")
@@ -85,6 +104,10 @@ def load_scenario(path: str | Path | None = None, overrides: dict | None = None)
         if not isinstance(table, dict):
             raise UserError(f"{path}: '{section}' must be a table")
         out.setdefault(section, {}).update(table)
+    plant_file = params  # (``params`` is the resolved Params below)
+    if plant_file is not None:
+        _fill_params(out, plant_file)
+    duration_before = out.get("trajectory", {}).get("duration")  # the file's, before any override
     for key, value in (overrides or {}).items():
         section, _, name = key.partition(".")
         if not name:
@@ -119,6 +142,14 @@ def load_scenario(path: str | Path | None = None, overrides: dict | None = None)
         raise UserError("trajectory.elbow: must be 'down' or 'up'")
     params = scenario_params(out)  # the plant tables, validated now (not at the first run)
     tr = out["trajectory"]
+    if tr["duration"] == PUMPS:
+        from .pump_timing import time_to_pumps
+
+        t0 = float(duration_before) if isinstance(duration_before, (int, float)) and _ok_seconds(duration_before) \
+            else float(base["trajectory"]["duration"])
+        pt = time_to_pumps(out, params, t0)
+        tr["duration"] = pt["pump_timed_duration_s"]
+        out["_pump_timing"] = pt
     key = "trajectory.durations" if tkind == "dig" else "trajectory.duration"
     if tkind == "dig":
         check_dig(out, params)
@@ -136,7 +167,29 @@ def load_scenario(path: str | Path | None = None, overrides: dict | None = None)
                         f"is {steps:.3g} steps of {params.plant.timestep:g} s; at most {max_steps():.0f} steps fit "
                         f"in a run")
     out["_source"] = str(path)
+    if plant_file is not None:
+        out["_plant"] = str(plant_file)
     return out
+
+
+def _ok_seconds(v) -> bool:
+    return not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def _fill_params(out: dict, params: str | Path) -> None:
+    """A parameter file's tables under the scenario's plant keys (``setdefault``: what the
+    scenario sets wins)."""
+    from ..plant.params import resolve_params_file
+
+    pfile = resolve_params_file(params)
+    for section, table in read_toml(pfile, "parameter file").items():
+        if not isinstance(table, dict):
+            raise UserError(f"{pfile}: '{section}' must be a table like [plant] or [boom]")
+        if section not in SECTIONS:
+            raise UserError(f"{pfile}: [{section}] is not a parameter table ({', '.join(SECTIONS)})")
+        dst = out.setdefault(section, {})
+        for name, value in table.items():
+            dst.setdefault(name, value)
 
 
 _DIG_SECTIONS = ("soil", "terrain")
