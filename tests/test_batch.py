@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 
 from excavator_mj import CONTROLLER_KINDS
+from excavator_mj.errors import UserError
+from excavator_mj.plant import batch as batch_module
 from excavator_mj.plant.batch import BatchSimulator
 from excavator_mj.plant.commands import Doublet
 from excavator_mj.plant.sim import Simulator
 from excavator_mj.synthesis.controllers import make_controller
 from excavator_mj.synthesis.design import load_design
 from excavator_mj.task import runner
+from excavator_mj.task.runner import METRIC_FIELDS
 from excavator_mj.task.scenario import load_scenario, scenario_params
 
 DURATION = 1.5  # s of the paper task: the fast part of the motion and a load swing
@@ -104,7 +107,7 @@ def test_a_diverging_member_stops_alone_with_its_partial_record():
     assert np.array_equal(alone["q"], res[2].record["q"])
 
 
-def test_batch_is_independent_of_threads_and_chunking():
+def test_batch_is_independent_of_threads_and_chunking(monkeypatch):
     cases = _cases(6, seed=5)
     parts = [_parts(*c) for c in cases]
 
@@ -119,6 +122,33 @@ def test_batch_is_independent_of_threads_and_chunking():
     for a, b in zip(whole, chunks):
         for name in a.record:
             assert np.array_equal(a.record[name], b.record[name], equal_nan=True), name
+    # three threads, each stepping its own shard of two (its own single-threaded mujoco Batch)
+    monkeypatch.setattr(batch_module, "MIN_SHARD", 1)
+    assert len(BatchSimulator([parts[i][0].params for i in range(6)], nthread=3).shards()) >= 3
+    sharded = run(range(6), 3)
+    for a, b in zip(whole, sharded):
+        assert a.record.keys() == b.record.keys()
+        for name in a.record:
+            assert np.array_equal(a.record[name], b.record[name], equal_nan=True), name
+
+
+def test_a_record_of_some_fields_has_the_full_records_values():
+    cases = _cases(4, seed=11)
+    parts = [_parts(*c) for c in cases]
+    b = BatchSimulator([p[0].params for p in parts], nthread=2)
+
+    def run(fields):
+        fresh = [_parts(*c) for c in cases]
+        return b.run(0.4, q0=[f[1].theta[0] for f in fresh], controllers=[f[2] for f in fresh],
+                     loads=[f[3] for f in fresh], fields=fields)
+
+    full, some = run(None), run(METRIC_FIELDS)
+    for a, c in zip(full, some):
+        assert set(c.record) == set(METRIC_FIELDS)
+        for name in METRIC_FIELDS:
+            assert np.array_equal(a.record[name], c.record[name], equal_nan=True), name
+    with pytest.raises(UserError, match="nosuch"):
+        run(("t", "nosuch"))
 
 
 def test_run_tasks_equals_run_task_one_by_one():

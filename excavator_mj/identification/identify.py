@@ -262,6 +262,21 @@ class _Steps:
         self._out[self.index] = v
         return self._out
 
+    def table(self, steps: int, step_dt: float) -> np.ndarray:
+        """(steps + 1, 3) commands at t = i * step_dt, i = 0..steps: ``self(t)`` for every
+        physics step, vectorised (the same floating-point operations, so the same values)."""
+        t = np.arange(steps + 1) * step_dt
+        k = np.floor(t / self.dt + 1e-9)
+        k1, k2, k3 = self.k
+        levels = [0.0, self.a1, self.a2]
+        if self.overlap > 0.0:
+            from ..plant.kernel import deadband_inverse
+
+            levels = [float(deadband_inverse(v, self.overlap)) for v in levels]
+        out = np.zeros((steps + 1, 3))
+        out[:, self.index] = np.where((k >= k1) & (k < k2), levels[1], np.where((k >= k2) & (k < k3), levels[2], levels[0]))
+        return out
+
 
 def _run(sim, q0, cmd, duration):
     """One open-loop run, alone (the lockstep driver runs many of them as one batch)."""
@@ -271,14 +286,15 @@ def _run(sim, q0, cmd, duration):
         raise UserError(f"identification run diverged ({exc}); lower the amplitude") from None
 
 
-#: the smallest round run on the batch engine; smaller rounds run one by one. Measured (arm
-#: alone, rounds of 6 runs, 2 shared cores): one by one 8.3 s, batch 10.0 s (1 thread) / 10.9 s
-#: (2 threads): the batch's per-step overhead and the wait for a round's longest run do not pay
-#: at this size. The records are the same either way (bit for bit).
-BATCH_MIN_RUNS = 32
+#: the smallest round run on the batch engine; smaller rounds run one by one (the records are
+#: the same either way, bit for bit). With the command tables built vectorised and the batch
+#: sharded over threads, rounds of 6 and more pay: measured in docs/identification.md.
+BATCH_MIN_RUNS = 6
+#: the record fields the experiments read (the sizing, the margins and the samples)
+EXPERIMENT_FIELDS = ("t", "q", "qd", "h", "p1", "p2", "command")
 
 
-def _drive(sim, gens: dict, say=None, batch_min: int | None = None) -> dict:
+def _drive(sim, gens: dict, say=None, batch_min: int | None = None, fields=None) -> dict:
     """Run experiment generators in lockstep: every round, the runs all pending generators ask
     for (``(q0, command, duration)``, yielded) go to the batch engine together (or one by one
     below ``batch_min`` runs), and each gets its record back. Returns each generator's return
@@ -303,11 +319,11 @@ def _drive(sim, gens: dict, say=None, batch_min: int | None = None) -> dict:
             steps = [int(round(d / sim.dt)) for _, _, d in reqs]
             table = np.zeros((len(keys), max(steps) + 1, 3))
             for row, (_, cmd, _), n in zip(table, reqs, steps):
-                row[: n + 1] = [list(cmd(k * sim.dt)) for k in range(n + 1)]
+                row[: n + 1] = cmd.table(n, sim.dt)
             if say is not None:
                 say(f"round {rounds}: {len(keys)} experiment runs as one batch")
             results = BatchSimulator.of(sim, len(keys)).run([d for _, _, d in reqs], q0=[q for q, _, _ in reqs],
-                                                             commands=table)
+                                                             commands=table, fields=fields)
             errors = [res.error for res in results]
             records = [res.record for res in results]
         else:
@@ -582,7 +598,7 @@ def identify_joints(sim, joints, settings: Settings | None = None, progress=None
         g, poses[joint] = joint_experiments(sim, joint, settings)
         gens.update(g)
         say(f"{joint}: poses found; experiments: {', '.join(f'{n} {k}' for (_, n, k) in g)}")
-    done = _drive(sim, gens, say)
+    done = _drive(sim, gens, say, fields=None if settings.keep_records else EXPERIMENT_FIELDS)
     return {joint: fit_joint(joint, poses[joint], done, settings, say) for joint in joints}
 
 

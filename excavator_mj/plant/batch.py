@@ -22,11 +22,15 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Sequence
 
 import mujoco
 import mujoco.batch
+import numba
 import numpy as np
 
 from ..errors import UserError
@@ -38,6 +42,7 @@ from .sim import Sensors, Simulator, check_step_count, run_meta
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 FINISHED = 1  # status of a simulation that reached its duration
+MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
 
 
 @dataclass
@@ -97,7 +102,7 @@ class BatchSimulator:
         return list(groups.values())
 
     def run(self, duration, *, q0=None, controllers=None, commands=None, loads=None,
-            meta=None) -> list[BatchResult]:
+            meta=None, fields=None) -> list[BatchResult]:
         """Simulate every plant from rest at its ``q0`` for its ``duration`` [s].
 
         ``duration``: a number or one per simulation. ``q0``: (N, 3) start angles [rad]
@@ -107,6 +112,9 @@ class BatchSimulator:
         step count + 1, for the simulations without a controller (zero otherwise). ``loads``:
         one per simulation, None or an object with ``tabulate(times) -> (steps, 2)`` [N]
         (e.g. ``HarmonicLoad``). ``meta``: one dict per simulation, added to its record.
+        ``fields``: the record fields to keep (names of ``record.FIELDS``; None: all). A short
+        list (the task metrics need ``runner.METRIC_FIELDS``) keeps a smaller record: the same
+        values, a third of the memory and of its cost per step.
         Returns one :class:`BatchResult` per simulation, in order."""
         n = self.n
         durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
@@ -123,120 +131,151 @@ class BatchSimulator:
             if len(seq) != n:
                 raise UserError(f"batch: {name} must have one entry per simulation ({n}), got {len(seq)}")
         results: list[BatchResult | None] = [None] * n
-        for group in self._groups:
-            out = self._run_group(group, durations[group], steps[group], q0[group],
-                                  [controllers[i] for i in group], None if commands is None else np.asarray(commands)[group],
-                                  [loads[i] for i in group], [metas[i] for i in group])
-            for i, r in zip(group, out):
+        commands = None if commands is None else np.asarray(commands)
+        cols = None if fields is None else record_columns(fields)
+        shards = self.shards()
+
+        def run_shard(ids):
+            return ids, self._run_group(ids, durations[ids], steps[ids], q0[ids], [controllers[i] for i in ids],
+                                        None if commands is None else commands[ids], [loads[i] for i in ids],
+                                        [metas[i] for i in ids], cols)
+
+        self._setup_lock = threading.Lock()
+        if len(shards) == 1:
+            done = [run_shard(shards[0])]
+        else:
+            with ThreadPoolExecutor(max_workers=len(shards)) as pool:
+                done = list(pool.map(run_shard, shards))
+        for ids, out in done:
+            for i, r in zip(ids, out):
                 results[i] = r
         return results
 
+    def shards(self) -> list[list[int]]:
+        """The simulations of each thread: every model-layout group split into up to
+        ``nthread`` (0: the CPU count) contiguous shards of at least ``MIN_SHARD`` runs, each
+        stepped by its own thread on its own single-threaded ``mujoco.batch.Batch``, the
+        hydraulics, controllers and record included: the whole loop runs in parallel, not only
+        MuJoCo's part (the kernels release the GIL). Records do not depend on the sharding."""
+        workers = self.nthread or os.cpu_count() or 1
+        out = []
+        for group in self._groups:
+            k = max(1, min(workers, len(group) // MIN_SHARD))
+            out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), k)]
+        return out
+
     @staticmethod
-    def _check_finite(qpos, qvel, status, errors, t):
+    def _check_finite(qpos, qvel, status, errors, rows, i, t):
+        """Stop the running members whose state is not finite after step ``i`` (their record
+        keeps rows 0..i)."""
         bad = (status == 0) & ~np.all(np.isfinite(qpos[:, :3]) & np.isfinite(qvel[:, :3]), axis=1)
         for k in np.flatnonzero(bad):
             status[k] = kn.UNSTABLE
             errors[k] = f"MuJoCo reported an unstable state at t = {t:.3f} s"
+            rows[k] = i + 1
 
     # -- one group of simulations that share a model layout ---------------------------------
-    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas):
+    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None, mj_threads=1):
         n = len(ids)
         sims = [self.sims[i] for i in ids]
         params = [self.params[i] for i in ids]
         dt = self.dt
         nmax = int(steps.max())
-        # -- start state: holding pressures at q0 against gravity and the load at t = 0
-        tables = np.zeros((n, nmax + 1, 2))
-        has_load = np.zeros(n, dtype=bool)
-        for k, load in enumerate(loads):
-            if load is not None:
-                tab = np.asarray(load.tabulate(np.arange(steps[k] + 1) * dt), dtype=float)
-                if tab.shape != (steps[k] + 1, 2) or not np.all(np.isfinite(tab)):
-                    raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
-                tables[k, : steps[k] + 1] = tab
-                has_load[k] = True
-        state = np.zeros((n, kn.NSTATE, 3))
-        cyl = np.zeros((n, 3, kn.NCYL))
-        simc = np.zeros((n, kn.NSIM))
-        for k, (sim, p) in enumerate(zip(sims, params)):
-            sim.check_pose(q0[k])
-            hold = sim.holding_forces(q0[k], tables[k, 0] if has_load[k] else (0.0, 0.0))
-            sim.set_state(q0[k])
-            h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
-            hyd = HydraulicCylinders(p, dt, sim.valve_sign)
-            try:
-                hyd.reset(h0, hold.tolist())
-            except ValueError as exc:
-                raise UserError(f"simulation {ids[k]}: initial pose: the cylinders cannot hold it ({exc})") from None
-            state[k], cyl[k], simc[k] = hyd.state[0], hyd.cyl[0], hyd.simc[0]
-        status = np.zeros(n, dtype=np.int64)
-        errors: list[str | None] = [None] * n
-        # -- sensors: the rest state before t = 0, the first sample for the controllers' reset
-        sensors = Sensors(params, np.concatenate([q0, np.zeros((n, 3)), state[:, kn.P1], state[:, kn.P2]], axis=1))
-        sensed = sensors.out
-        hist, sens, noise = sensors.hist, sensors.sens, sensors.noise
-        delayed, row = sensors.delayed, (sensors.row if sensors.noisy else None)
-        sensors_step = kn.sensors_step
-        # -- controllers, stacked (zero-padded to the largest observer)
-        closed = np.array([c is not None for c in controllers])
-        ratio = 1
-        if closed.any():
-            periods = {float(c.period) for c in controllers if c is not None}
-            if len(periods) != 1:
-                raise UserError(f"batch: every controller needs the same period, got {sorted(periods)}")
-            period = periods.pop()
-            ratio = int(round(period / dt))
-            if ratio < 1 or abs(ratio * dt - period) > 1e-9:
-                raise UserError(f"controller.period: {period} s must be a multiple of the step {dt} s")
-        nx = max([c.nx for c in controllers if c is not None] + [0])
-        iq, iu, ione = nx, nx + 13, nx + 12
-        H = np.zeros((n, 6, nx + 13))
-        G = np.zeros((n, nx, nx + 16))
-        z = np.zeros((n, nx + 16))
-        refs, ref_of = [], np.zeros(n, dtype=np.int64)
-        ref_period = np.ones(n)
-        ref_end = np.full(n, np.inf)
-        ref_last = np.zeros(n, dtype=np.int64)
-        if closed.any():
-            sensors_step(0, 0 if row is None else row(0), True, q0, np.zeros((n, 3)), state, hist, sens, noise,
-                         sensed, status, closed)
-        for k, c in enumerate(controllers):
-            if c is None:
-                continue
-            if c._table is None:
-                raise UserError("batch: controllers need a tabulated reference (a JointReference)")
-            qs0 = sensed[k, :3].copy()  # what the controller's reset sees (Simulator.run)
-            c.reset(0.0, qs0)
-            Hk, Gk, Hq0, Gq0 = c.padded(nx)
-            Hk[:, ione] = Hq0 @ qs0
-            Gk[:, ione] = Gq0 @ qs0
-            H[k], G[k] = Hk, Gk
-            z[k, ione] = 1.0
-            ref_of[k] = len(refs)
-            refs.append(c._table)
-            ref_period[k], ref_end[k], ref_last[k] = c._tab_period, c._tab_end, c._tab_last
-        kmax = max([len(r) for r in refs] + [1])
-        ref_tab = np.zeros((max(len(refs), 1), kmax, 9))
-        hold_row = np.zeros(n, dtype=np.int64)
-        for r, tab in enumerate(refs):
-            ref_tab[r, : len(tab)] = tab
-        for k, c in enumerate(controllers):
-            if c is not None:
-                hold_row[k] = len(c._table) - 1
-        ctl_out = np.zeros((n, 6))
-        xnext = np.zeros((n, max(nx, 1)))
-        active = closed.copy()
-        overlap = np.zeros((n, 3))
-        for k, c in enumerate(controllers):
-            if c is not None and hasattr(c, "compensation"):
-                overlap[k] = c.compensation(params[k])
-        if commands is not None:
-            commands = np.asarray(commands, dtype=float)
-            if commands.ndim != 3 or commands.shape[0] != n or commands.shape[1] < nmax + 1 or commands.shape[2] != 3:
-                raise UserError(f"commands: expected ({n}, >= {nmax + 1}, 3) valve commands, got {commands.shape}")
+        # the set-up reads and writes the shared Simulators (holding forces, poses) and the
+        # shared controllers: one shard at a time; the stepping below runs in parallel
+        with self._setup_lock:
+            # -- start state: holding pressures at q0 against gravity and the load at t = 0
+            tables = np.zeros((n, nmax + 1, 2))
+            has_load = np.zeros(n, dtype=bool)
+            for k, load in enumerate(loads):
+                if load is not None:
+                    tab = np.asarray(load.tabulate(np.arange(steps[k] + 1) * dt), dtype=float)
+                    if tab.shape != (steps[k] + 1, 2) or not np.all(np.isfinite(tab)):
+                        raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
+                    tables[k, : steps[k] + 1] = tab
+                    has_load[k] = True
+            state = np.zeros((n, kn.NSTATE, 3))
+            cyl = np.zeros((n, 3, kn.NCYL))
+            simc = np.zeros((n, kn.NSIM))
+            for k, (sim, p) in enumerate(zip(sims, params)):
+                sim.check_pose(q0[k])
+                hold = sim.holding_forces(q0[k], tables[k, 0] if has_load[k] else (0.0, 0.0))
+                sim.set_state(q0[k])
+                h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
+                hyd = HydraulicCylinders(p, dt, sim.valve_sign)
+                try:
+                    hyd.reset(h0, hold.tolist())
+                except ValueError as exc:
+                    raise UserError(f"simulation {ids[k]}: initial pose: the cylinders cannot hold it ({exc})") from None
+                state[k], cyl[k], simc[k] = hyd.state[0], hyd.cyl[0], hyd.simc[0]
+            status = np.zeros(n, dtype=np.int64)
+            errors: list[str | None] = [None] * n
+            # -- sensors: the rest state before t = 0, the first sample for the controllers' reset
+            sensors = Sensors(params, np.concatenate([q0, np.zeros((n, 3)), state[:, kn.P1], state[:, kn.P2]], axis=1))
+            sensed = sensors.out
+            hist, sens, noise = sensors.hist, sensors.sens, sensors.noise
+            delayed, row = sensors.delayed, (sensors.row if sensors.noisy else None)
+            sensors_step = kn.sensors_step
+            # -- controllers, stacked (zero-padded to the largest observer)
+            closed = np.array([c is not None for c in controllers])
+            ratio = 1
+            if closed.any():
+                periods = {float(c.period) for c in controllers if c is not None}
+                if len(periods) != 1:
+                    raise UserError(f"batch: every controller needs the same period, got {sorted(periods)}")
+                period = periods.pop()
+                ratio = int(round(period / dt))
+                if ratio < 1 or abs(ratio * dt - period) > 1e-9:
+                    raise UserError(f"controller.period: {period} s must be a multiple of the step {dt} s")
+            nx = max([c.nx for c in controllers if c is not None] + [0])
+            iq, iu, ione = nx, nx + 13, nx + 12
+            H = np.zeros((n, 6, nx + 13))
+            G = np.zeros((n, nx, nx + 16))
+            z = np.zeros((n, nx + 16))
+            refs, ref_of = [], np.zeros(n, dtype=np.int64)
+            ref_period = np.ones(n)
+            ref_end = np.full(n, np.inf)
+            ref_last = np.zeros(n, dtype=np.int64)
+            if closed.any():
+                sensors_step(0, 0 if row is None else row(0), True, q0, np.zeros((n, 3)), state, hist, sens, noise,
+                             sensed, status, closed)
+            for k, c in enumerate(controllers):
+                if c is None:
+                    continue
+                if c._table is None:
+                    raise UserError("batch: controllers need a tabulated reference (a JointReference)")
+                qs0 = sensed[k, :3].copy()  # what the controller's reset sees (Simulator.run)
+                c.reset(0.0, qs0)
+                Hk, Gk, Hq0, Gq0 = c.padded(nx)
+                Hk[:, ione] = Hq0 @ qs0
+                Gk[:, ione] = Gq0 @ qs0
+                H[k], G[k] = Hk, Gk
+                z[k, ione] = 1.0
+                ref_of[k] = len(refs)
+                refs.append(c._table)
+                ref_period[k], ref_end[k], ref_last[k] = c._tab_period, c._tab_end, c._tab_last
+            kmax = max([len(r) for r in refs] + [1])
+            ref_tab = np.zeros((max(len(refs), 1), kmax, 9))
+            hold_row = np.zeros(n, dtype=np.int64)
+            for r, tab in enumerate(refs):
+                ref_tab[r, : len(tab)] = tab
+            for k, c in enumerate(controllers):
+                if c is not None:
+                    hold_row[k] = len(c._table) - 1
+            ctl_out = np.zeros((n, 6))
+            xnext = np.zeros((n, max(nx, 1)))
+            active = closed.copy()
+            overlap = np.zeros((n, 3))
+            for k, c in enumerate(controllers):
+                if c is not None and hasattr(c, "compensation"):
+                    overlap[k] = c.compensation(params[k])
+            if commands is not None:
+                commands = np.asarray(commands, dtype=float)
+                if commands.ndim != 3 or commands.shape[0] != n or commands.shape[1] < nmax + 1 or commands.shape[2] != 3:
+                    raise UserError(f"commands: expected ({n}, >= {nmax + 1}, 3) valve commands, got {commands.shape}")
         # -- the MuJoCo batch
         base = sims[0].model
-        batch = mujoco.batch.Batch(base, n, self.nthread, persistent=True)
+        batch = mujoco.batch.Batch(base, n, mj_threads, persistent=True)
         models = [s.model for s in sims]
         if any(m is not base for m in models):
             batch.set_models(models)
@@ -259,8 +298,13 @@ class BatchSimulator:
         dhat = np.full((n, 3), math.nan)
         damping = np.array([[p.plant.viscous_friction] * 3 for p in params])
         # step-major record: one step of every simulation is one contiguous block
-        rec = np.empty((nmax + 1, n, kn.WIDTH))
-        rec_view = rec.transpose(1, 0, 2)  # (n, steps, WIDTH) for the kernel
+        if cols is None:
+            rec = np.empty((nmax + 1, n, kn.WIDTH))
+            rec_view = rec.transpose(1, 0, 2)  # (n, steps, WIDTH) for the kernel
+        else:  # a row of every column into a scratch row, the kept columns into the record
+            rec = np.empty((nmax + 1, n, len(cols[0])))
+            rec_view = np.empty((n, 1, kn.WIDTH))
+            keep = np.asarray(cols[0], dtype=np.int64)
         tables = np.ascontiguousarray(tables.transpose(1, 0, 2))  # (steps, n, 2)
         rows = np.zeros(n, dtype=np.int64)
         hydraulics_step, record_rows, apply_tip_force = kn.hydraulics_step, kn.record_rows, kn.apply_tip_force
@@ -269,8 +313,11 @@ class BatchSimulator:
         any_load, any_closed = bool(has_load.any()), bool(closed.any())
         open_loop = ~closed  # the members driven by the command table
         all_closed = bool(closed.all())
+        all_open = commands is not None and not closed.any()
         last = int(steps.min())  # before this step nobody finishes
         all_running = True
+        ids_run = np.arange(n)  # the running members, once some have stopped
+        next_stop = last  # the next step at which a running member finishes
         for i in range(nmax + 1):
             t = i * dt
             if any_closed and i % ratio == 0:
@@ -293,7 +340,9 @@ class BatchSimulator:
                     dhat[active] = ctl_out[active, 3:6]
             elif delayed:
                 sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise, sensed, status, active)
-            if commands is not None:
+            if all_open:
+                cmd[:] = commands[:, i]
+            elif commands is not None:
                 cmd[open_loop] = commands[open_loop, i]
             hydraulics_step(cmd, ten_len, state, cyl, simc, status, ctrl)
             if friction is not None:
@@ -304,40 +353,84 @@ class BatchSimulator:
                 com[:] = xipos[:, bucket]
                 apply_tip_force(fext, tip, com, xfrc)
                 xfrc_all[:, bucket] = xfrc
-            record_rows(rec_view, i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping, status,
-                        sensed)
-            if all_running and not status.any():
-                if i < last:
+            if cols is None:
+                record_rows(rec_view, i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
+                            status, sensed)
+            else:
+                record_rows(rec_view, 0, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
+                            status, sensed)
+                _gather(rec_view, rec, i, keep, status)
+            if all_running:
+                if i < last and not status.any():
                     batch.step(stage=_VEL)
                     if i % 100 == 0 and not np.isfinite(qpos[:, :3].sum() + qvel[:, :3].sum()):
                         all_running = False
-                        rows[:] = i + 1
-                        self._check_finite(qpos, qvel, status, errors, t)
+                        self._check_finite(qpos, qvel, status, errors, rows, i, t)
+                        ids_run = np.flatnonzero(status == 0)
+                        if ids_run.size == 0:
+                            break
                     continue
-            all_running = False
-            for k in range(n):
-                if status[k] >= kn.BAD_COMMAND and errors[k] is None:
+                all_running = False
+            # some members have stopped: step the others; the bookkeeping only when one stops
+            if i >= next_stop or status[ids_run].any():
+                for k in ids_run[status[ids_run] >= kn.BAD_COMMAND]:
                     errors[k] = (f"hydraulics left the physical envelope at t = {t:.3f} s "
                                  f"({kn.status_message(int(status[k]))})")
                     rows[k] = i
-            run = status == 0
-            rows[run] = i + 1
-            status[(steps == i) & run] = FINISHED
-            ids_run = np.flatnonzero(status == 0)
-            if ids_run.size == 0:
-                break
+                ok = ids_run[status[ids_run] == 0]
+                done = ok[steps[ok] == i]
+                status[done] = FINISHED
+                rows[done] = i + 1
+                ids_run = ok[steps[ok] != i]
+                if ids_run.size == 0:
+                    break
+                next_stop = int(steps[ids_run].min())
             batch.step(ids_run, stage=_VEL)
             if i % 100 == 0:
-                self._check_finite(qpos, qvel, status, errors, t)
+                self._check_finite(qpos, qvel, status, errors, rows, i, t)
+                if status[ids_run].any():
+                    ids_run = ids_run[status[ids_run] == 0]
+                    if ids_run.size == 0:
+                        break
+                    next_stop = int(steps[ids_run].min())
         out = []
         for k in range(n):
             m = run_meta(params[k], dt, q0[k], sims[k].valve_sign, controllers[k],
                          {"batch_index": int(ids[k]), **(metas[k] or {})})
-            record = Record.from_rows(rec[: rows[k], k], m)
+            record = Record.from_rows(rec[: rows[k], k], m) if cols is None else \
+                Record.from_columns(rec[: rows[k], k], cols[1], m)
             if errors[k]:
                 record.meta["status"] = errors[k]
             out.append(BatchResult(record, errors[k]))
         return out
+
+
+def record_columns(fields) -> tuple[list[int], list[tuple[str, int]]]:
+    """(the record's column indices of ``fields``, [(field, width)]) in ``FIELDS`` order."""
+    from .record import COLUMNS
+
+    names = set(fields)
+    unknown = names - {name for name, _ in COLUMNS}
+    if unknown:
+        raise UserError(f"batch: unknown record fields {sorted(unknown)}")
+    idx, layout, col = [], [], 0
+    for name, w in COLUMNS:
+        if name in names:
+            idx += range(col, col + w)
+            layout.append((name, w))
+        col += w
+    return idx, layout
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _gather(row, rec, i, keep, status):
+    """Step ``i``'s kept columns of every running simulation's scratch row into the record."""
+    for s in range(row.shape[0]):
+        if status[s] != 0:
+            continue
+        for c in range(keep.shape[0]):
+            rec[i, s, c] = row[s, 0, keep[c]]
+    return 0
 
 
 _MODEL_PLANT = ("payload_kg", "viscous_friction", "timestep", "gravity")

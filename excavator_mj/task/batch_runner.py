@@ -16,7 +16,7 @@ from .. import JOINTS
 from ..plant.batch import BatchSimulator
 from ..synthesis.controllers import make_controller
 from ..synthesis.design import load_design
-from .runner import TaskRun, build_load, build_reference, metrics
+from .runner import METRIC_FIELDS, TaskRun, build_load, build_reference, metrics
 from .scenario import default_design, scenario_params
 
 
@@ -56,7 +56,8 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
         metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": f"{kind} ({design})",
                   "design": design, "reference": it[0].description} for (scn, kind, design), it in zip(part, items)]
         results = batch.run([it[0].duration for it in items], q0=[it[0].theta[0] for it in items],
-                            controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas)
+                            controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas,
+                            fields=None if keep_records else METRIC_FIELDS)
         wall = (time.perf_counter() - t0) / len(part)
         for (scn, kind, design), it, res, meta in zip(part, items, results, metas):
             m = metrics(res.record, it[0], kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])

@@ -170,6 +170,10 @@ SATURATION_WARN = 0.5  # fraction of the run with a valve fully open
 TIP_ERROR_WARN_M = 0.5  # m
 
 
+#: the record fields :func:`metrics` reads (a batch that keeps only the metrics records these)
+METRIC_FIELDS = ("t", "q", "tip", "command", "p1", "p2", "f_ext")
+
+
 def metrics(record: Record, reference: JointReference, *, kind: str, design: str, wall_time: float,
             scenario: dict | None = None) -> dict:
     """The task's numbers: tip and joint errors, saturation, pressures, times (SI units), and
