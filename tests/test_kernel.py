@@ -110,3 +110,65 @@ def test_tabulated_harmonic_load_equals_calling_it():
         tab = load.tabulate(t)
         ref = np.array([load(x) for x in t.tolist()])
         assert np.array_equal(tab, ref)
+
+
+# -- plant.hydraulic_substeps: the aligned valve and the sub-steps -----------------------------------
+def _aligned(params, dt, n):
+    return HydraulicCylinders(params.with_overrides({"plant.hydraulic_substeps": n}), dt, SIGNS)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(cmd3, frac3), min_size=2, max_size=25), st.sampled_from([2, 3, 4]),
+       st.sampled_from(["paper", "machine"]))
+def test_n_substeps_are_n_aligned_steps_at_dt_over_n(seq, n, preset):
+    """One step at dt with n sub-steps = n steps of the one-sub-step update at dt/n on the lengths
+    interpolated linearly over the step, under the command that acted over it (the pending one):
+    the pressures, spools, supply state and force bit for bit, the recorded flows the steps'
+    mean. So every per-step property of the aligned update (supply-node mass balance,
+    tests/test_machine.py; check valves; energy) holds for each sub-step."""
+    from excavator_mj.plant.params import load_params
+
+    params = load_params(preset)
+    dt = 5e-4
+    big, small = _aligned(params, dt, n), _aligned(params, dt / n, 1)
+    h0 = [j.closed_length + 0.5 * j.stroke for j in params.joints]
+    hold = [20e3, -5e3, 8e3]
+    big.reset(h0, hold)
+    small.reset(h0, hold)
+    np.testing.assert_array_equal(big.state, small.state)
+    u_prev, h_prev = [0.0, 0.0, 0.0], list(h0)
+    for u, frac in seq:
+        h = [j.closed_length + (0.3 + 0.4 * f) * j.stroke for j, f in zip(params.joints, frac)]
+        big.step(u, h)
+        acc = np.zeros((2, 3))
+        acc_s = np.zeros(3)
+        for k in range(1, n + 1):
+            hk = [kn._sub_length(a, b, k, n) for a, b in zip(h_prev, h)]
+            small.step(u if k == n else u_prev, hk)  # the pending command: u_prev until the last call
+            acc[0] += small.state[0, kn.Q1]
+            acc[1] += small.state[0, kn.Q2]
+            acc_s += [small.state[0, kn.SUP, 2], small.state[0, kn.SUPX, 0], small.state[0, kn.SUPX, 1]]
+        for row in (kn.SPOOL, kn.P1, kn.P2, kn.V1, kn.V2, kn.FORCE, kn.XD, kn.UPEND, kn.HPREV):
+            np.testing.assert_array_equal(big.state[0, row], small.state[0, row], err_msg=str(row))
+        np.testing.assert_array_equal(big.state[0, kn.SUP, :2], small.state[0, kn.SUP, :2])
+        np.testing.assert_array_equal(big.state[0, kn.Q1], acc[0] / n)
+        np.testing.assert_array_equal(big.state[0, kn.Q2], acc[1] / n)
+        np.testing.assert_array_equal([big.state[0, kn.SUP, 2], big.state[0, kn.SUPX, 0], big.state[0, kn.SUPX, 1]],
+                                      acc_s / n)
+        u_prev, h_prev = [min(max(x, -1.0), 1.0) for x in u], h
+
+
+def test_the_aligned_valve_acts_over_the_next_step():
+    """With hydraulic_substeps >= 1 the command of step i opens the valve over step i -> i+1 (the
+    spool starts from rest at step i + 1); the first version's update (0) moves the spool and
+    the flows within step i (the spool a step ahead of the chambers it feeds)."""
+    p = default_params()
+    h0 = [j.closed_length + 0.5 * j.stroke for j in p.joints]
+    for n in (0, 1, 2):
+        cyl = _aligned(p, 5e-4, n)
+        cyl.reset(h0, [0.0, 0.0, 0.0])
+        cyl.step([1.0, 1.0, 1.0], h0)
+        moved = bool(np.any(cyl.spool != 0.0)) or bool(np.any(cyl.q1 != 0.0))
+        assert moved == (n == 0)
+        cyl.step([1.0, 1.0, 1.0], h0)
+        assert np.all(cyl.spool != 0.0) and np.all(cyl.q1 != 0.0)

@@ -131,11 +131,13 @@ class HydraulicCylinders:
                 )
             self.p1[i], self.p2[i] = p1, p2
             self.state[0, kn.V1, i], self.state[0, kn.V2, i] = self.volumes(i, h[i])
+            self.state[0, kn.HPREV, i] = h[i]
             self.spool[i] = 0.0
             self.q1[i] = self.q2[i] = 0.0
             self.force[i] = self.a1[i] * p1 - self.a2[i] * p2
         st = self.state[0]
         st[kn.XD] = 0.0
+        st[kn.UPEND] = 0.0  # hydraulic_substeps >= 1: the valves closed before t = 0
         p_s, eps = kn.supply_start(self.simc[0])
         pumped = self.machine and int(self.simc[0, kn.MODE]) != kn.MODE_IDEAL
         st[kn.SUP] = (p_s, eps, eps * self.simc[0, kn.QMAX] if pumped else 0.0)

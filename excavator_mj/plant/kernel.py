@@ -55,10 +55,14 @@ NCYL = TA0 + NTABMAX
 DT_BULK, BULK, PS, PT, PLO, PHI, DP_TR, SQRT_DP_TR = range(8)
 MACHINE, MODE, QMAX, VSUP, TAUP, BAND, MARGIN, CUTOFF, PMAIN, GREL, CLEAK, COMP, CHECK, AIR, NPOLY, PATM, \
     KHOSE, HOSEF, DT = range(8, 27)
-NSIM = 27
-# state rows: per cylinder; SUP/SUPX per simulation (columns 0-2); the rest per-step scratch
-SPOOL, P1, P2, Q1, Q2, V1, V2, FORCE, XD, SUP, SUPX, KIN, PIN, CIN, QIN, AOP, CAP1, CAP2, PIN0 = range(19)
-NSTATE = 19
+NSUB = 27  # plant.hydraulic_substeps: 0 = the first version's step, n >= 1 = aligned valve, n sub-steps
+NSIM = 28
+# state rows: per cylinder; SUP/SUPX per simulation (columns 0-2); UPEND (the command pending
+# over the coming step) and HPREV (the cylinder lengths of the last step) for hydraulic_substeps
+# >= 1; the rest per-step scratch
+SPOOL, P1, P2, Q1, Q2, V1, V2, FORCE, XD, SUP, SUPX, KIN, PIN, CIN, QIN, AOP, CAP1, CAP2, PIN0, UPEND, HPREV, HSUB, \
+    UNEW, ACC1, ACC2, ACCS = range(26)
+NSTATE = 26
 
 # status codes: 0 running; 10 + i bad command on joint i; 20 + i chamber volume <= 0 on joint i
 OK = 0
@@ -118,8 +122,14 @@ def hydraulics_step(cmd, h, state, cyl, simc, status, out):
         phi = simc[s, PHI]
         dp_tr = simc[s, DP_TR]
         sq = simc[s, SQRT_DP_TR]
+        if simc[s, NSUB] != 0.0:  # the valve aligned with the step, the pressures in sub-steps
+            if simc[s, MACHINE] != 0.0:
+                _circuit_substeps(s, cmd, h, state, cyl, simc, status, out)
+            else:
+                _paper_substeps(s, cmd, h, state, cyl, simc, status, out)
+            continue
         if simc[s, MACHINE] != 0.0:
-            _circuit_one(s, cmd, h, state, cyl, simc, status, out)
+            _circuit_one(s, cmd[s], h[s], state, cyl, simc, status, out)
             continue
         q_drawn = 0.0  # flow drawn from the supply (meter-in; negative = back into it)
         for i in range(3):
@@ -219,8 +229,9 @@ def orifice_soft(p0, p_port, gk, cap, volume, hose_volume, bulk, air, npoly, pat
 
 
 @numba.njit(**_JIT)
-def _circuit_one(s, cmd, h, state, cyl, simc, status, out):
-    """One step of simulation ``s``'s machine circuit (docs/plant.md, "One step of one machine").
+def _circuit_one(s, us, hs, state, cyl, simc, status, out):
+    """One step of simulation ``s``'s machine circuit (docs/plant.md, "One step of one machine")
+    with valve commands ``us`` (3,) and cylinder lengths ``hs`` (>= 3,) [m].
 
     Order: (1) load-sensing signal and pump displacement at the start-of-step state, (2) spools
     and openings, (3) exact compression and capacitances, (4) meter-in: the supply node with
@@ -268,7 +279,7 @@ def _circuit_one(s, cmd, h, state, cyl, simc, status, out):
     # 2.-3. spools, openings, compression, capacitances; the meter-in paths set up
     for i in range(3):
         c = cyl[s, i]
-        u = cmd[s, i]
+        u = us[i]
         if not (-1.0 <= u <= 1.0):  # saturate; NaN fails every comparison
             if u > 1.0:
                 u = 1.0
@@ -286,7 +297,7 @@ def _circuit_one(s, cmd, h, state, cyl, simc, status, out):
             if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
                 x = u
         st[SPOOL, i] = x
-        hi = h[s, i]
+        hi = hs[i]
         v1 = c[A1] * (hi - c[Z]) + c[V01]
         v2 = c[A2] * (c[ZS] - hi) + c[V02]
         if not (v1 > 0.0 and v2 > 0.0):
@@ -452,6 +463,157 @@ def _circuit_one(s, cmd, h, state, cyl, simc, status, out):
         f = c[A1] * p1 - c[A2] * p2
         st[FORCE, i] = f
         out[s, i] = f
+
+
+# -- hydraulic_substeps >= 1: the valve aligned with the step, the pressures in sub-steps ----------
+@numba.njit(**_JIT)
+def _pending_commands(s, cmd, st, status):
+    """Saturate simulation ``s``'s commands into ``st[UNEW]`` (they act over the coming step);
+    False, with the status set, on a NaN."""
+    for i in range(3):
+        u = cmd[s, i]
+        if not (-1.0 <= u <= 1.0):  # saturate; NaN fails every comparison
+            if u > 1.0:
+                u = 1.0
+            elif u < -1.0:
+                u = -1.0
+            else:
+                status[s] = BAD_COMMAND + i
+                return False
+        st[UNEW, i] = u
+    return True
+
+
+@numba.njit(**_JIT)
+def _sub_length(h0, h1, k, n):
+    """Cylinder length [m] at sub-step ``k`` of ``n`` between the last step's ``h0`` and this
+    step's ``h1`` (MuJoCo moves the cylinder at a constant speed over its step); ``h1`` at k = n."""
+    if k == n:
+        return h1
+    return h0 + (h1 - h0) * (k / n)
+
+
+@numba.njit(**_JIT)
+def _paper_substeps(s, cmd, h, state, cyl, simc, status, out):
+    """One MuJoCo step of simulation ``s``'s paper plant in ``n = simc[s, NSUB]`` sub-steps
+    (``plant.hydraulic_substeps``, docs/plant.md "Step size").
+
+    The pressures are advanced over the step MuJoCo has just taken, from the last lengths
+    ``state[HPREV]`` to ``h``, so the spool follows the command that acted over that step
+    (``state[UPEND]``, from the spool at its start): valve, compression and flow on the same
+    interval. Each sub-step is the paper body's update at dt/n (spool lag, exact compression
+    to the interpolated length, backward-Euler orifices, relief/cavitation clip); flows are the
+    step's means, the force the end-of-step pressures'. ``cmd`` is stored for the next step.
+    Bit for bit the circuit body's :func:`_circuit_substeps` with every element off."""
+    st = state[s]
+    sc = simc[s]
+    if not _pending_commands(s, cmd, st, status):
+        return
+    n = int(sc[NSUB])
+    dt_bulk = sc[DT_BULK]  # of one sub-step
+    bulk = sc[BULK]
+    ps = sc[PS]
+    pt = sc[PT]
+    plo = sc[PLO]
+    phi = sc[PHI]
+    dp_tr = sc[DP_TR]
+    sq = sc[SQRT_DP_TR]
+    for i in range(3):
+        c = cyl[s, i]
+        hi = h[s, i]
+        if not (c[A1] * (hi - c[Z]) + c[V01] > 0.0 and c[A2] * (c[ZS] - hi) + c[V02] > 0.0):
+            status[s] = BAD_VOLUME + i
+            return
+        st[ACC1, i] = 0.0
+        st[ACC2, i] = 0.0
+    q_drawn = 0.0
+    for k in range(1, n + 1):
+        qk = 0.0
+        for i in range(3):
+            c = cyl[s, i]
+            u = st[UPEND, i]
+            x = st[SPOOL, i]
+            x += c[GAIN] * (u - x)
+            if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
+                x = u
+            st[SPOOL, i] = x
+            hi = _sub_length(st[HPREV, i], h[s, i], k, n)
+            v1 = c[A1] * (hi - c[Z]) + c[V01]
+            v2 = c[A2] * (c[ZS] - hi) + c[V02]
+            p1 = st[P1, i] + bulk * math.log(st[V1, i] / v1)
+            p2 = st[P2, i] + bulk * math.log(st[V2, i] / v2)
+            st[V1, i] = v1
+            st[V2, i] = v2
+            xv = x * c[SIGN]
+            if xv != 0.0:
+                c1 = dt_bulk / v1
+                c2 = dt_bulk / v2
+                if xv > 0.0:
+                    n1 = orifice(p1, ps, c1 * c[K] * xv, dp_tr, sq)
+                    n2 = orifice(p2, pt, c2 * c[KR] * xv, dp_tr, sq)
+                else:
+                    n1 = orifice(p1, pt, -c1 * c[K] * xv, dp_tr, sq)
+                    n2 = orifice(p2, ps, -c2 * c[KR] * xv, dp_tr, sq)
+                q1 = (n1 - p1) / c1
+                q2 = (p2 - n2) / c2
+                st[ACC1, i] += q1
+                st[ACC2, i] += q2
+                qk += q1 if xv > 0.0 else -q2
+                p1 = n1
+                p2 = n2
+            p1 = plo if p1 < plo else (phi if p1 > phi else p1)
+            p2 = plo if p2 < plo else (phi if p2 > phi else p2)
+            st[P1, i] = p1
+            st[P2, i] = p2
+        q_drawn += qk
+    for i in range(3):
+        c = cyl[s, i]
+        st[Q1, i] = st[ACC1, i] / n
+        st[Q2, i] = st[ACC2, i] / n
+        st[UPEND, i] = st[UNEW, i]
+        st[HPREV, i] = h[s, i]
+        f = c[A1] * st[P1, i] - c[A2] * st[P2, i]
+        st[FORCE, i] = f
+        out[s, i] = f
+    st[SUP, 0] = ps
+    st[SUP, 2] = q_drawn / n
+
+
+@numba.njit(**_JIT)
+def _circuit_substeps(s, cmd, h, state, cyl, simc, status, out):
+    """One MuJoCo step of simulation ``s``'s machine circuit in ``n = simc[s, NSUB]`` sub-steps:
+    :func:`_circuit_one` at dt/n, n times, on the lengths interpolated from ``state[HPREV]``
+    to ``h`` under the pending command ``state[UPEND]`` (as :func:`_paper_substeps`). Flows
+    (chambers, pump, main relief, node leakage) are the step's means, pressures and force the
+    end of the step's; ``cmd`` is stored for the next step."""
+    st = state[s]
+    if not _pending_commands(s, cmd, st, status):
+        return
+    n = int(simc[s, NSUB])
+    for i in range(3):
+        st[ACC1, i] = 0.0
+        st[ACC2, i] = 0.0
+        st[ACCS, i] = 0.0
+    for k in range(1, n + 1):
+        for i in range(3):
+            st[HSUB, i] = _sub_length(st[HPREV, i], h[s, i], k, n)
+        _circuit_one(s, st[UPEND], st[HSUB], state, cyl, simc, status, out)
+        if status[s] != 0:
+            return
+        for i in range(3):
+            st[ACC1, i] += st[Q1, i]
+            st[ACC2, i] += st[Q2, i]
+        st[ACCS, 0] += st[SUP, 2]
+        st[ACCS, 1] += st[SUPX, 0]
+        st[ACCS, 2] += st[SUPX, 1]
+    for i in range(3):
+        st[Q1, i] = st[ACC1, i] / n
+        st[Q2, i] = st[ACC2, i] / n
+        st[UPEND, i] = st[UNEW, i]
+        st[HPREV, i] = h[s, i]
+    st[SUP, 2] = st[ACCS, 0] / n
+    st[SUPX, 0] = st[ACCS, 1] / n
+    st[SUPX, 1] = st[ACCS, 2] / n
 
 
 @numba.njit(**_JIT)
@@ -699,11 +861,14 @@ def stribeck(params) -> bool:
 
 
 def constants(params, dt: float, valve_sign, *, machine: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(cyl (3, NCYL), simc (NSIM,)) of one plant: ``params`` (Params), step ``dt`` [s],
+    """(cyl (3, NCYL), simc (NSIM,)) of one plant: ``params`` (Params), MuJoCo step ``dt`` [s] (the
+    spool gain and the dt-scaled constants are of one hydraulic sub-step, dt / plant.hydraulic_substeps),
     ``valve_sign`` (3,) +1 where extending the cylinder raises the joint angle. ``machine``
     forces the circuit body on or off (default: on when an element is, :func:`machine_circuit`)."""
     pl, sp, oil = params.plant, params.supply, params.oil
     root = math.sqrt(2.0 / pl.density)
+    nsub = pl.hydraulic_substeps
+    h = dt / nsub if nsub >= 1 else dt  # the hydraulic update's step: a sub-step, or (0) the whole step
     cyl = np.zeros((3, NCYL))
     for i, j in enumerate(params.joints):
         k = pl.discharge_coefficient * j.orifice_width * j.max_spool_stroke * root
@@ -711,7 +876,7 @@ def constants(params, dt: float, valve_sign, *, machine: bool | None = None) -> 
         cyl[i, Z], cyl[i, ZS] = j.closed_length, j.closed_length + j.stroke
         cyl[i, V01], cyl[i, V02] = j.dead_volume_head, j.dead_volume_rod
         cyl[i, K], cyl[i, KR] = k, k * j.rod_port_ratio
-        cyl[i, GAIN] = 1.0 - math.exp(-dt / j.spool_time_constant)
+        cyl[i, GAIN] = 1.0 - math.exp(-h / j.spool_time_constant)
         cyl[i, SIGN] = 1.0 if valve_sign[i] > 0 else -1.0
         cyl[i, WN], cyl[i, ZETA] = j.spool_natural_frequency, j.spool_damping
         cyl[i, OVERLAP] = j.spool_overlap
@@ -726,7 +891,7 @@ def constants(params, dt: float, valve_sign, *, machine: bool | None = None) -> 
         cyl[i, FC], cyl[i, FS] = j.seal_friction, max(j.seal_friction, j.static_friction)
         cyl[i, VSTR] = j.stribeck_velocity
     simc = np.zeros(NSIM)
-    simc[DT_BULK], simc[BULK] = dt * pl.bulk_modulus, pl.bulk_modulus
+    simc[DT_BULK], simc[BULK] = h * pl.bulk_modulus, pl.bulk_modulus
     simc[PS], simc[PT] = pl.supply_pressure, pl.tank_pressure
     simc[PLO], simc[PHI] = pl.vapour_pressure, pl.relief_pressure
     simc[DP_TR], simc[SQRT_DP_TR] = pl.laminar_transition_pressure, math.sqrt(pl.laminar_transition_pressure)
@@ -737,7 +902,8 @@ def constants(params, dt: float, valve_sign, *, machine: bool | None = None) -> 
     simc[PMAIN], simc[GREL], simc[CLEAK] = sp.main_relief_pressure, sp.max_flow / sp.relief_override, sp.leakage
     simc[COMP], simc[CHECK] = float(sp.compensator == "post"), float(sp.check_valves)
     simc[AIR], simc[NPOLY], simc[PATM] = oil.air_fraction, oil.polytropic_index, oil.atmospheric_pressure
-    simc[KHOSE], simc[HOSEF], simc[DT] = oil.hose_bulk_modulus, oil.hose_fraction, dt
+    simc[KHOSE], simc[HOSEF], simc[DT] = oil.hose_bulk_modulus, oil.hose_fraction, h
+    simc[NSUB] = nsub
     return cyl, simc
 
 

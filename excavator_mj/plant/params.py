@@ -63,6 +63,10 @@ class PlantParams:
     timestep: float = _p(
         5e-4, "s", "chosen: 0.5 ms physics step, measured to converge to 1 mm / 2 % (tests/test_hydraulics.py)", hi=0.01
     )
+    hydraulic_substeps: int = field(default=0, metadata=dict(
+        unit="-", source="0 = the first version's update (paper preset: today's records bit for bit); n >= 1: the "
+        "valve aligned with the MuJoCo step and the pressures in n sub-steps (machine: 2; docs/plant.md 'Step size')",
+        positive=False, lo=0, hi=64, kind="int", choices=None))
 
 
 @dataclass(frozen=True)
@@ -386,8 +390,10 @@ def _validate_kind(key: str, md: dict, v) -> None:
         raise UserError(f"{key}: expected one of {', '.join(map(repr, md['choices']))}, got {v!r}")
     if kind == "bool" and not isinstance(v, bool):
         raise UserError(f"{key}: expected true or false, got {v!r}")
-    if kind == "int" and (isinstance(v, bool) or not isinstance(v, int) or (md["lo"] is not None and v < md["lo"])):
-        raise UserError(f"{key}: expected an integer >= {md['lo']}, got {v!r}")
+    if kind == "int" and (isinstance(v, bool) or not isinstance(v, int) or (md["lo"] is not None and v < md["lo"])
+                          or (md["hi"] is not None and v > md["hi"])):
+        bounds = f">= {md['lo']}" if md["hi"] is None else f"in [{md['lo']}, {md['hi']}]"
+        raise UserError(f"{key}: expected an integer {bounds}, got {v!r}")
     if kind == "table":
         for x in v:
             if not (isinstance(x, (int, float)) and math.isfinite(x) and md["lo"] <= x <= md["hi"]):
