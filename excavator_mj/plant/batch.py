@@ -288,12 +288,10 @@ class BatchSimulator:
         ten_len, ten_vel = batch.bind("ten_length"), batch.bind("ten_velocity")
         site_xpos, xipos = batch.bind("site_xpos"), batch.bind("xipos")
         info = sims[0].info
-        tip_site, bucket = info.tip_site, info.bucket_body
-        tip = np.zeros((n, 3))
-        com = np.zeros((n, 3))
-        xfrc = np.zeros((n, 6))
+        # live views of the batch's arrays: the tip site, the bucket's centre of mass and its
+        # applied wrench (apply_tip_force writes its x, z forces and y moment; the rest stay 0)
+        tip, com, xfrc = site_xpos[:, info.tip_site], xipos[:, info.bucket_body], xfrc_all[:, info.bucket_body]
         cmd = np.zeros((n, 3))
-        fext = np.zeros((n, 2))
         ref = np.full((n, 3), math.nan)
         dhat = np.full((n, 3), math.nan)
         damping = np.array([[p.plant.viscous_friction] * 3 for p in params])
@@ -325,19 +323,9 @@ class BatchSimulator:
                     active = closed & (status == 0)
                 sensors_step(i, 0 if row is None else row(i // ratio), True, qpos, qvel, state, hist, sens, noise,
                              sensed, status, active)
-                z[:, iq : iq + 3] = sensed[:, :3]
-                kk = np.minimum(np.rint(t / ref_period).astype(np.int64), ref_last)
-                kk = np.where(t > ref_end, hold_row, kk)
-                z[:, iq + 3 : iq + 12] = ref_tab[ref_of, kk]
+                _controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
                 linear_step(z, H, G, ctl_out, xnext, nx, iu, active, overlap)
-                if all_running and all_closed:
-                    cmd[:] = ctl_out[:, :3]
-                    ref[:] = z[:, iq + 3 : iq + 6]
-                    dhat[:] = ctl_out[:, 3:6]
-                else:
-                    cmd[active] = ctl_out[active, :3]
-                    ref[active] = z[active, iq + 3 : iq + 6]
-                    dhat[active] = ctl_out[active, 3:6]
+                _controller_outputs(active, ctl_out, z, iq, cmd, ref, dhat)
             elif delayed:
                 sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise, sensed, status, active)
             if all_open:
@@ -347,12 +335,9 @@ class BatchSimulator:
             hydraulics_step(cmd, ten_len, state, cyl, simc, status, ctrl)
             if friction is not None:
                 friction(ten_vel, cyl, status, ctrl)
-            tip[:] = site_xpos[:, tip_site]
+            fext = tables[i]  # (n, 2) [N], zero without a load
             if any_load:
-                fext[:] = tables[i]
-                com[:] = xipos[:, bucket]
                 apply_tip_force(fext, tip, com, xfrc)
-                xfrc_all[:, bucket] = xfrc
             if cols is None:
                 record_rows(rec_view, i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
                             status, sensed)
@@ -420,6 +405,35 @@ def record_columns(fields) -> tuple[list[int], list[tuple[str, int]]]:
             layout.append((name, w))
         col += w
     return idx, layout
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row):
+    """The controllers' input vector z of every simulation at time ``t`` [s]: the sensed angles
+    and the reference row (angles, rates, accelerations) of its tabulated reference (held
+    after its end)."""
+    for s in range(z.shape[0]):
+        for c in range(3):
+            z[s, iq + c] = sensed[s, c]
+        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
+        if t > ref_end[s]:
+            k = hold_row[s]
+        for c in range(9):
+            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
+    return 0
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _controller_outputs(active, out, z, iq, cmd, ref, dhat):
+    """The valve commands, the reference angles and the load estimates of the stepped controllers."""
+    for s in range(out.shape[0]):
+        if not active[s]:
+            continue
+        for c in range(3):
+            cmd[s, c] = out[s, c]
+            ref[s, c] = z[s, iq + 3 + c]
+            dhat[s, c] = out[s, 3 + c]
+    return 0
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
