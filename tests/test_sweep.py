@@ -66,6 +66,7 @@ n = 4
     ('[random]\nn = 2\n"plant.bulk_modulus" = { uniform = [-2e9, -1e9] }', "bulk_modulus"),
     ('[grid]\n"plant.no_such_key" = [1.0]', "no_such_key"),
     ('controllers = [{ kind = "pid" }]', "controllers[0].kind"),
+    ('params = "no_such_preset"', "no_such_preset"),
 ])
 def test_bad_specs_exit_2_with_one_line_and_write_nothing(tmp_path, body, field):
     p = _spec(tmp_path, body)
@@ -76,6 +77,21 @@ def test_bad_specs_exit_2_with_one_line_and_write_nothing(tmp_path, body, field)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr and field in lines[0], r.stderr
     assert not out.exists()
+
+
+def test_params_puts_every_run_on_that_plant(tmp_path):
+    from excavator_mj.task.scenario import scenario_params
+    from excavator_mj.task.sweep import scenario_of
+
+    body = 'params = "machine"\n[grid]\n"supply.max_flow" = [0.005, 0.006]\n' + FAST
+    spec = parse_spec(_spec(tmp_path, body))
+    runs = expand(spec)
+    plants = [scenario_params(scenario_of(spec, r)) for r in runs]
+    assert [p.supply.mode for p in plants] == ["load_sensing"] * len(runs)  # the machine preset's pumps
+    assert sorted({p.supply.max_flow for p in plants}) == [0.005, 0.006]  # the grid still wins
+    paper = parse_spec(_spec(tmp_path, body.replace('params = "machine"\n', ""), "paper.toml"))
+    assert paper.digest() != spec.digest()  # another plant is another sweep (resume compares it)
+    assert scenario_params(scenario_of(paper, expand(paper)[0])).supply.mode == "ideal"
 
 
 SMALL = '''

@@ -39,6 +39,7 @@ from .. import CONTROLLER_KINDS, JOINTS
 from ..errors import UserError
 from ..fileio import read_toml
 from ..paths import scenarios_dir
+from ..plant.params import load_params, resolve_params_file
 from .scenario import default_design, load_scenario
 
 DISTRIBUTIONS = {"uniform": 2, "normal": 2, "lognormal": 2, "choice": None}
@@ -69,6 +70,7 @@ class Spec:
     fixed: dict = field(default_factory=dict)
     source: str = ""
     text: str = ""
+    params: str | None = None  # a parameter file or shipped preset ("machine"); None: the scenario's plant
 
     @property
     def keys(self) -> list[str]:
@@ -85,7 +87,7 @@ class Spec:
         """Identity of the runs (not of the chunking): what resume compares."""
         body = json.dumps({"scenario": self.scenario, "scenario_text": _scenario_text(self.scenario), "seed": self.seed,
                            "controllers": self.controllers, "grid": self.grid, "random": self.random, "n": self.n,
-                           "fixed": self.fixed},
+                           "fixed": self.fixed, "params": self.params, "params_text": _params_text(self.params)},
                           sort_keys=True, default=str)
         return hashlib.sha256(body.encode()).hexdigest()[:16]
 
@@ -104,6 +106,16 @@ def _scenario_path(name: str) -> Path:
 def _scenario_text(name: str) -> str:
     try:
         return _scenario_path(name).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError, UserError):
+        return ""
+
+
+def _params_text(name: str | None) -> str:
+    """The parameter file's text (resume compares it: an edited preset is another sweep)."""
+    if name is None:
+        return ""
+    try:
+        return resolve_params_file(name).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError, UserError):
         return ""
 
@@ -128,7 +140,7 @@ def parse_spec(path, overrides: dict | None = None) -> Spec:
             data.setdefault("set", {})[key] = value
         else:
             data[key] = value
-    known = {"scenario", "seed", "chunk", "controllers", "grid", "random", "set"}
+    known = {"scenario", "params", "seed", "chunk", "controllers", "grid", "random", "set"}
     for k in data:
         if k not in known:
             raise UserError(f"{path}: {k}: unknown key (known: {', '.join(sorted(known))})")
@@ -136,6 +148,11 @@ def parse_spec(path, overrides: dict | None = None) -> Spec:
     if not isinstance(scenario, str) or not scenario:
         raise UserError(f"{path}: scenario: expected a shipped name or a path")
     _scenario_path(scenario)
+    params = data.get("params")
+    if params is not None:
+        if not isinstance(params, str) or not params:
+            raise UserError(f"{path}: params: expected a shipped preset name (paper, machine) or a parameter file")
+        load_params(params)  # a missing or bad file is an error before anything runs
     seed = _int(data.get("seed", 0), "seed", 0)
     chunk = _int(data.get("chunk", 32), "chunk", 1)
     ctl = data.get("controllers", [{"kind": "p+ff+hinf-dob"}])
@@ -188,7 +205,8 @@ def parse_spec(path, overrides: dict | None = None) -> Spec:
     fixed = data.get("set", {})
     if not isinstance(fixed, dict):
         raise UserError("set: expected a table of key = value")
-    spec = Spec(scenario, seed, chunk, controllers, grid=grid, random=rnd, n=n, fixed=dict(fixed), source=str(path))
+    spec = Spec(scenario, seed, chunk, controllers, grid=grid, random=rnd, n=n, fixed=dict(fixed), source=str(path),
+                params=params)
     if spec.count() > MAX_RUNS:
         raise UserError(f"sweep: {spec.count()} runs; the limit is {MAX_RUNS}")
     return spec
@@ -229,7 +247,7 @@ def expand(spec: Spec, check: bool = True) -> list[Run]:
     if check:
         path = _scenario_path(spec.scenario)
         if not runs[0].values:
-            load_scenario(path, spec.fixed)
+            load_scenario(path, spec.fixed, spec.params)
         seen = set()
         for r in runs:
             key = json.dumps(r.values, sort_keys=True, default=str)
@@ -237,7 +255,7 @@ def expand(spec: Spec, check: bool = True) -> list[Run]:
                 continue
             seen.add(key)
             try:
-                load_scenario(path, {**spec.fixed, **r.values})
+                load_scenario(path, {**spec.fixed, **r.values}, spec.params)
             except UserError as exc:
                 raise UserError(f"run {r.index} ({_describe(r.values)}): {exc}") from None
     return runs
@@ -248,7 +266,7 @@ def _describe(values: dict) -> str:
 
 
 def scenario_of(spec: Spec, run: Run) -> dict:
-    return load_scenario(_scenario_path(spec.scenario), {**spec.fixed, **run.values})
+    return load_scenario(_scenario_path(spec.scenario), {**spec.fixed, **run.values}, spec.params)
 
 
 def run_chunk(spec: Spec, indices: list[int], nthread: int = 0) -> list[dict]:
