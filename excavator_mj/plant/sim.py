@@ -138,6 +138,10 @@ class Simulator:
         self.model, self.info = load_model(self.params, model_path)
         # an unstable step must stop the run, not be hidden by MuJoCo's reset to qpos0
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        if not (np.any(self.model.geom_contype) or np.any(self.model.geom_conaffinity)):
+            # no geom can touch another (the cylinders' stroke ends are tendon limits, the soil is
+            # our own model): skip MuJoCo's collision stage (same numbers, about 3 % of its step)
+            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         for name in ("joint_qpos", "joint_dof", "tendon", "actuator"):
             if getattr(self.info, name) != (0, 1, 2):  # the hot loop reads these arrays whole
                 raise UserError(f"model: {name} must be ordered boom, arm, bucket as the first three entries")
