@@ -710,6 +710,7 @@ def test_defaults_are_the_paper_plant():
         assert j.spool_overlap == 0.0 and j.metering_spool == () and j.spool_natural_frequency == 0.0
         assert j.internal_leakage == 0.0 and j.external_leakage == 0.0 and j.static_friction == 0.0
         assert j.rod_port_ratio == 1.0
+    assert p.plant.hydraulic_substeps == 0  # the first version's update: today's records bit for bit
     assert load_params("paper") == p
     # a record's params round-trip (to_dict -> JSON -> overrides), strings, flags and tables included
     m = load_params("machine")
@@ -728,6 +729,7 @@ def test_machine_preset_is_a_14_to_20_t_machine():
         assert j.rod_port_ratio == pytest.approx(j.rod_area / j.head_area)  # area-matched
         assert j.static_friction > j.seal_friction and j.spool_overlap > 0 and j.internal_leakage > 0
     assert m.oil.air_fraction > 0 and m.oil.hose_bulk_modulus > 0
+    assert m.plant.hydraulic_substeps == 2  # the valve aligned, 2 sub-steps (tests/test_machine.py convergence)
     assert load_params("machine", {"supply.mode": "ideal"}).supply.mode == "ideal"
 
 
@@ -765,6 +767,10 @@ def test_metering_table_switches_on_alone():
     ({"boom.internal_leakage": -1e-14}, "boom.internal_leakage"),
     ({"supply.mode": "constant_pressure", "plant.supply_pressure": 36e6, "plant.relief_pressure": 40e6},
      "plant.supply_pressure"),
+    ({"plant.hydraulic_substeps": -1}, "plant.hydraulic_substeps"),
+    ({"plant.hydraulic_substeps": 65}, "plant.hydraulic_substeps"),
+    ({"plant.hydraulic_substeps": 1.5}, "plant.hydraulic_substeps"),
+    ({"plant.hydraulic_substeps": True}, "plant.hydraulic_substeps"),
 ])
 def test_validation_names_the_field(over, field):
     with pytest.raises(UserError, match=field.replace(".", r"\.")):

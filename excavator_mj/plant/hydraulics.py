@@ -23,6 +23,13 @@ Numerical treatment of the stiff pressure equations (docs/plant.md), per physics
 The spool follows its exact first-order-lag discretisation and snaps onto the command once
 within 1e-9, so a closed valve seals the chambers exactly.
 
+``plant.hydraulic_substeps`` chooses the timing: 0 (the paper preset) is the first version's
+update, in which the command of a step moves the spool over the coming step and that opening
+feeds the chambers over the step MuJoCo has just taken (the valve a step ahead); n >= 1 (the
+machine preset: 2) advances the chambers over the step just taken with the spool under the
+command that acted over it, in n sub-steps of dt/n on the lengths interpolated between MuJoCo's
+steps (docs/plant.md, "The valve aligned with the step").
+
 The per-step update is ``excavator_mj.plant.kernel.hydraulics_step``, the one implementation
 shared with the batch engine; this class holds one plant's state and constants for it and
 gives the statics (volumes, holding pressures) in plain Python.

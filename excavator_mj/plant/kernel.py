@@ -14,6 +14,12 @@ Two loop bodies behind one entry point, chosen per simulation by ``simc[s, MACHI
   hoses, leakage. With every element off it reproduces the paper body bit for bit
   (``tests/test_machine.py``).
 
+Either body runs with the first version's timing (``simc[s, NSUB]`` = 0: one update per step,
+the spool advanced over the coming step first) or, for ``plant.hydraulic_substeps`` = n >= 1,
+with the valve aligned with the step MuJoCo has just taken and n sub-steps of dt/n
+(:func:`_paper_substeps`, :func:`_circuit_substeps`; docs/plant.md "The valve aligned with the
+step").
+
 Array layout (float64, C order; the constants' columns are named below):
 
 * ``cyl``   (N, 3, NCYL)  per-cylinder constants: A1, A2, z, z + S, V01, V02, k, k_rod,
