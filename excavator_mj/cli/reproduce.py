@@ -152,15 +152,16 @@ DIG_FIGURES = ["fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_er
 OUT_FILES = ["report.md", "metrics.json", "reproduce.rrd", *FIGURES, *STUDY_FIGURES, *DIG_FIGURES]
 
 
-def _digging(staged: Path) -> tuple[dict, str]:
+def _digging(staged: Path, pending) -> tuple[dict, str]:
     """Every controller kind on the dig cycle (scenarios/dig.toml) in loam and clay: metrics,
-    the three dig figures and the report section (excavator_mj.task.dig_study)."""
+    the three dig figures and the report section (excavator_mj.task.dig_study). ``pending``:
+    the study's future (its single runs go on in a thread beside the batch runs, whose
+    threads leave the GIL free most of the time)."""
     from ..review.dig_figures import dig_figures, dig_markdown
-    from ..task.dig_study import run_dig_study
 
     t0 = time.perf_counter()
-    _say("[3d/4] digging: every controller kind on the dig cycle in loam and clay ...")
-    study = run_dig_study()
+    _say("[3d/4] digging: every controller kind on the dig cycle in loam and clay (run beside the batch runs) ...")
+    study = pending.result()
     dig_figures(study, staged)
     for soil, per in study["metrics"]["per_soil"].items():
         if "best_dob" in per:
@@ -339,6 +340,15 @@ def run(args) -> int:
             _say("      " + name + ": " + ", ".join(
                 f"{j} gamma_opt {per[j]['gamma_opt']:.3f}{' (floor)' if per[j]['floor_limited'] else ''}" for j in JOINTS))
 
+        digging = None
+        if not args.no_dig:  # single runs (the dig load is a per-step callback): in a thread, beside the batches
+            from concurrent.futures import ThreadPoolExecutor
+
+            from ..task.dig_study import run_dig_study
+
+            side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dig")
+            digging = side.submit(run_dig_study)
+            side.shutdown(wait=False)
         planned = plan(designs)
         _say(f"[3/4] task: {len(planned)} closed-loop runs of {scn['trajectory']['duration']:g} s + {scn['trajectory']['hold']:g} s hold"
              " on the batch engine")
@@ -357,7 +367,7 @@ def run(args) -> int:
             machine_metrics, machine_text = _machine(scn, planned, runs, staged.path)
         dig_metrics, dig_text = ({}, "")
         if not args.no_dig:
-            dig_metrics, dig_text = _digging(staged.path)
+            dig_metrics, dig_text = _digging(staged.path, digging)
         study_metrics, study_text = ({}, "")
         if not args.no_studies:
             study_metrics, study_text = _studies(args, scn, dsum, staged.path)

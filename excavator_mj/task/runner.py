@@ -234,20 +234,20 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
     load = build_dig_load(scn, reference, sim) if dig else build_load(scn, reference, sim.dt)
     f_ext = wrap_load(sim, load) if wrap_load is not None else load
     scn_meta = {k: v for k, v in scn.items() if not k.startswith("_")}
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), time.thread_time()  # this thread's CPU: other threads may be busy too
     error = None
     try:
         record = sim.run(reference.duration, q0=reference.theta[0], controller=controller, f_ext=f_ext,
                          meta={"scenario": scn_meta, "label": label, "design": design, "reference": reference.description})
     except SimulationDiverged as exc:
         record, error = exc.record, str(exc)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
     if dig:
         add_dig_fields(record, load)
     m = metrics(record, reference, kind=kind, design=design, wall_time=wall, scenario=scn_meta)
     if dig:
         m.update(dig_metrics(record, reference, load))
-        m["cpu_time_s"] = float(cpu)  # the process's CPU time over sim.run (a shared machine's wall time varies)
+        m["cpu_time_s"] = float(cpu)  # the run's CPU time over sim.run (a shared machine's wall time varies)
         m["real_time_factor_cpu"] = float(record["t"][-1] / cpu) if cpu > 0 else float("nan")
         load.restore()  # the simulator's model back to the empty bucket
     if error:
