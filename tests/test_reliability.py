@@ -390,3 +390,23 @@ def test_a_sigkilled_runs_temp_files_go_at_the_next_write(files):
     r = cli("simulate", "--doublet", "boom", "--duration", "0.2", "--rrd", "good/r.rrd", cwd=files)
     assert r.returncode == 0, r.stderr
     assert leftovers(files) == [] and (files / "good" / "r.rrd").read_bytes()[:4] != b"a go"
+
+
+def test_library_use_writes_no_mujoco_log_and_prints_no_mujoco_warning(tmp_path):
+    """A MuJoCo warning (a NaN control) in plain library use: no MUJOCO_LOG.TXT in the working
+    folder and nothing on stderr (the simulator reads MjData.warning itself)."""
+    code = ("import mujoco\nfrom excavator_mj.plant.sim import Simulator\ns = Simulator()\n"
+            "s.data.ctrl[0] = float('nan')\nmujoco.mj_step(s.model, s.data)\n"
+            "assert s.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL].number == 1\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=ENV, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "WARNING" not in r.stderr and r.stderr.strip() == "", r.stderr
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_identify_refuses_to_write_models_over_a_design_file(tmp_path):
+    design = tmp_path / "mine.toml"
+    text = (control_dir() / "paper.toml").read_text(encoding="utf-8")
+    design.write_text(text, encoding="utf-8")
+    one_line(cli("identify", "--joint", "bucket", "--out", design, cwd=tmp_path), 2, "design file")
+    assert design.read_text(encoding="utf-8") == text

@@ -59,6 +59,10 @@ def _seed(text: str) -> int:
     return v
 
 
+#: top-level keys of a design file (docs/control.md), never of a models file
+DESIGN_KEYS = ("rate_hz", "gamma_margin", "plants", "weights", "classical_dob")
+
+
 def check_outputs(out_toml=None, json_path=None, plots_dir=None, rrd_path=None) -> None:
     """Every output, before any experiment: names, folders, and an existing models file that
     must be valid TOML (its other joints' tables are kept)."""
@@ -67,7 +71,11 @@ def check_outputs(out_toml=None, json_path=None, plots_dir=None, rrd_path=None) 
     if out_toml is not None:
         check_output(out_toml, "--out")
         if Path(out_toml).exists():
-            read_toml(out_toml, "existing models file (remove it or choose another --out)")
+            old = read_toml(out_toml, "existing models file (remove it or choose another --out)")
+            design_keys = sorted(k for k in DESIGN_KEYS if k in old)
+            if design_keys:  # its joint tables would be replaced by models: the design would be lost
+                raise UserError(f"--out {out_toml}: a design file (it has {', '.join(design_keys)}), not a models "
+                                "file; identify writes models: choose another --out (default control/identified.toml)")
     if json_path is not None:
         check_output(json_path, "--json")
     if plots_dir is not None:
