@@ -1,0 +1,22 @@
+"""Issue 11's target on the machine plant, measured as reproduce measures it: the paper's path
+at the duration its pumps can serve (task.pump_timing), the default load, the machine's own
+design (control/machine.toml, tuned on training scenarios only: this task is held out,
+docs/control.md): the best DOB within 2.5 cm and within half of P + FF's max tip error."""
+
+from excavator_mj.task.batch_runner import run_tasks
+from excavator_mj.task.pump_timing import machine_scenario, pump_timing
+from excavator_mj.task.scenario import load_scenario
+
+
+def test_the_machines_best_dob_is_within_2_5_cm_and_half_of_p_ff_at_the_pump_timed_duration():
+    scn = load_scenario(None, {})
+    timing = pump_timing(scn)
+    assert not timing["fits"] and timing["pump_timed_duration_s"] > scn["trajectory"]["duration"]
+    machine = machine_scenario(scn, duration=timing["pump_timed_duration_s"])
+    runs = run_tasks([(machine, kind, "machine.toml") for kind in ("p+ff", "p+ff+dob", "p+ff+hinf-dob")],
+                     keep_records=False)
+    assert not any(r.error for r in runs), [r.error for r in runs]
+    err = {r.kind: r.metrics["tip_error_max_m"] for r in runs}
+    best = min(err["p+ff+dob"], err["p+ff+hinf-dob"])
+    assert best <= 0.025, err
+    assert best <= 0.5 * err["p+ff"], err
