@@ -67,8 +67,8 @@ NSIM = 28
 # over the coming step) and HPREV (the cylinder lengths of the last step) for hydraulic_substeps
 # >= 1; the rest per-step scratch
 SPOOL, P1, P2, Q1, Q2, V1, V2, FORCE, XD, SUP, SUPX, KIN, PIN, CIN, QIN, AOP, CAP1, CAP2, PIN0, UPEND, HPREV, HSUB, \
-    UNEW, ACC1, ACC2, ACCS = range(26)
-NSTATE = 26
+    UNEW, ACC1, ACC2, ACCS, W0IN, M0IN = range(28)
+NSTATE = 28
 
 # status codes: 0 running; 10 + i bad command on joint i; 20 + i chamber volume <= 0 on joint i
 OK = 0
@@ -392,8 +392,11 @@ def _circuit_one(s, us, hs, state, cyl, simc, status, out):
             ms0 = oil_content(ps0, vs, vhs, bulk, air, npoly, patm, khose)
             ws0 = oil_specific_volume(ps0, bulk, air, npoly, patm)
             pin0 = st[PIN0]
+            w0in = st[W0IN]  # v(p0) and m(p0) of each meter-in chamber, computed once when first needed
+            m0in = st[M0IN]
             for i in range(3):
                 pin0[i] = pin[i]
+                w0in[i] = math.nan
             p_s = ps0
             for it in range(30):
                 for i in range(3):
@@ -416,9 +419,10 @@ def _circuit_one(s, us, hs, state, cyl, simc, status, out):
                                 vol, vh = st[V1, i], c[VH1]
                             else:
                                 vol, vh = st[V2, i], c[VH2]
-                            cn = oil_specific_volume(pin0[i], bulk, air, npoly, patm) * (
-                                oil_content(pin[i], vol, vh, bulk, air, npoly, patm, khose)
-                                - oil_content(pin0[i], vol, vh, bulk, air, npoly, patm, khose)) / d
+                            if math.isnan(w0in[i]):
+                                w0in[i] = oil_specific_volume(pin0[i], bulk, air, npoly, patm)
+                                m0in[i] = oil_content(pin0[i], vol, vh, bulk, air, npoly, patm, khose)
+                            cn = w0in[i] * (oil_content(pin[i], vol, vh, bulk, air, npoly, patm, khose) - m0in[i]) / d
                             moved = moved or abs(cn - cin[i]) > 1e-10 * cin[i]
                             cin[i] = cn
                 if not moved:
