@@ -20,3 +20,25 @@ def test_the_machines_best_dob_is_within_2_5_cm_and_half_of_p_ff_at_the_pump_tim
     best = min(err["p+ff+dob"], err["p+ff+hinf-dob"])
     assert best <= 0.025, err
     assert best <= 0.5 * err["p+ff"], err
+
+
+def test_docs_plant_has_a_row_with_a_source_for_every_machine_parameter():
+    """Issue 11, done when: docs/plant.md has a table of every machine parameter with its source."""
+    import tomllib
+    from pathlib import Path
+
+    from excavator_mj.plant.params import preset_path
+
+    rows = {}
+    for line in (Path(__file__).resolve().parents[1] / "docs" / "plant.md").read_text(encoding="utf-8").splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("| `") and len(cells) >= 4:
+            rows[cells[0].strip("`")] = cells[-1]
+    preset = tomllib.loads(preset_path("machine").read_text(encoding="utf-8"))
+    keys = [f"{sec}.{name}" for sec, table in preset.items() for name in table]
+    def row(key):  # per-joint rows are written once, as <joint>.name
+        sec, _, name = key.partition(".")
+        return rows.get(key) or (rows.get(f"<joint>.{name}") if sec in ("boom", "arm", "bucket") else None)
+
+    missing = [k for k in keys if not row(k)]
+    assert keys and not missing, missing
