@@ -36,9 +36,11 @@ def test_docs_plant_has_a_row_with_a_source_for_every_machine_parameter():
             rows[cells[0].strip("`")] = cells[-1]
     preset = tomllib.loads(preset_path("machine").read_text(encoding="utf-8"))
     keys = [f"{sec}.{name}" for sec, table in preset.items() for name in table]
-    def row(key):  # per-joint rows are written once, as <joint>.name
+    def row(key):  # per-joint rows are written once, as <joint>.name or boom/arm/bucket.name
         sec, _, name = key.partition(".")
-        return rows.get(key) or (rows.get(f"<joint>.{name}") if sec in ("boom", "arm", "bucket") else None)
+        if sec not in ("boom", "arm", "bucket"):
+            return rows.get(key)
+        return rows.get(key) or rows.get(f"<joint>.{name}") or rows.get(f"boom/arm/bucket.{name}")
 
     missing = [k for k in keys if not row(k)]
     assert keys and not missing, missing
