@@ -405,3 +405,134 @@ def test_an_edited_model_is_redrawn_in_the_same_process(tmp_path):
     assert sizes[1] == sizes[2]
     assert sizes[1][0] == pytest.approx([0.4, 0.5, 0.6])
     assert sizes[1][1] == 0x00FF00FF  # packed RGBA
+
+
+# -- down-sampled signals (signal_rate_hz, --rrd-rate) ------------------------------------------------------
+def _synthetic(n=1001, dt=1e-3):
+    """A record with known signals (no physics): ramps, a constant, a spike and a dip, a sine."""
+    t = np.arange(n) * dt
+    z3, z2 = np.zeros((n, 3)), np.zeros((n, 2))
+    q = np.column_stack([t, np.zeros(n), np.sin(2 * np.pi * 7.0 * t)])
+    p1 = np.zeros((n, 3))
+    if n > 538:
+        p1[537, 0], p1[538, 0] = 2.5e7, -3.0e5  # one-step spike and dip inside a bin: both must survive
+    p2 = np.column_stack([np.cos(2 * np.pi * 3.0 * t), -t, np.full(n, 1e6)])
+    force = np.column_stack([t, -t, np.zeros(n)])
+    command = np.column_stack([np.where(t > 0.4237, 1.0, 0.0), np.zeros(n), np.zeros(n)])
+    return Record(dict(t=t, q=q, tip=z2 + [5.0, -1.0], p1=p1, p2=p2, force=force, spool=z3, command=command,
+                       f_ext=np.column_stack([1e3 * np.sin(2 * np.pi * 11.0 * t), np.zeros(n)])))
+
+
+@pytest.fixture(scope="module")
+def downsampled(tmp_path_factory):
+    m = mujoco.MjModel.from_xml_string(PRIMITIVES)
+    rec = _synthetic()
+    path = tmp_path_factory.mktemp("rrd") / "down.rrd"
+    write_rrd(path, [("syn", rec)], model=m, recording_id="down", signal_rate_hz=100)  # bins of 10 steps
+    return rec, read_recording(path)
+
+
+def test_downsampled_sample_counts(downsampled):
+    rec, data = downsampled
+    P = "/runs/syn"
+    # 1001 steps in bins of 10: 100 whole bins and one of 1 step. A ramp keeps each bin's first and
+    # last step (its min and max), plus the last step: 2 * 100 + 1 samples, at their own times.
+    force = data[f"{P}/cylinders/boom/force"]
+    rows = np.sort(np.concatenate([np.arange(0, 1000, 10), np.arange(9, 1000, 10), [1000]]))
+    assert len(force["t"]) == 201
+    np.testing.assert_array_equal(force["t"], ns(rec["t"][rows]))
+    np.testing.assert_array_equal(scalars(force)[:, 0], rec["force"][rows, 0])
+    # a constant keeps one sample per bin (its first step) and the last: 101
+    assert len(data[f"{P}/cylinders/bucket/force"]["t"]) == 101
+    # the series' names and colours are unchanged; the 3D entities keep their display rate
+    assert data[f"{P}/cylinders/boom/force"]["static"]["SeriesLines:names"][0] == ["force [N]"]
+    assert len(data[f"{P}/world/link"]["t"]) == 51  # 1 s at 50 Hz, both ends
+    trace = data[f"{P}/world/tip/trace"]["cols"]["LineStrips3D:strips"].to_pylist()
+    assert 1 + sum(len(row[0]) - 1 for row in trace[1:]) == rec.n_samples  # the tip trace is not down-sampled
+
+
+def test_downsampled_signals_keep_every_bin_extreme(downsampled):
+    rec, data = downsampled
+    P = "/runs/syn"
+    t_all = ns(rec["t"])
+    signals = {f"{P}/joints/{j}/angle": rec["q"][:, [i]] for i, j in enumerate(JOINTS)}
+    for i, j in enumerate(JOINTS):
+        signals[f"{P}/cylinders/{j}/pressure"] = np.column_stack([rec["p1"][:, i], rec["p2"][:, i]])
+        signals[f"{P}/cylinders/{j}/force"] = rec["force"][:, [i]]
+    signals[f"{P}/disturbance/f_ext"] = rec["f_ext"]
+    for entity, full in signals.items():
+        e = data[entity]
+        rows = np.searchsorted(t_all, e["t"])
+        np.testing.assert_array_equal(t_all[rows], e["t"])  # every kept sample is a recorded step ...
+        np.testing.assert_array_equal(scalars(e), full[rows])  # ... with its recorded values
+        assert len(rows) < len(t_all) / 2
+        for b in range(0, len(t_all), 10):  # every bin's min and max of every component is kept
+            mine = full[rows[(rows >= b) & (rows < b + 10)]]
+            np.testing.assert_array_equal(mine.min(axis=0), full[b:b + 10].min(axis=0), err_msg=entity)
+            np.testing.assert_array_equal(mine.max(axis=0), full[b:b + 10].max(axis=0), err_msg=entity)
+    p = scalars(data[f"{P}/cylinders/boom/pressure"])[:, 0]
+    assert p.max() == 2.5e7 and p.min() == -3.0e5  # the one-step spike and dip are there
+    spool = scalars(data[f"{P}/cylinders/boom/spool"])
+    assert spool[:, 2].min() == 0.0 and spool[:, 2].max() == 1.0  # the saturation flag's step is kept
+
+
+def test_downsampled_nan_gap_stays_a_gap(tmp_path):
+    m = mujoco.MjModel.from_xml_string(PRIMITIVES)
+    rec = _synthetic()
+    rec["force"][503:506, 1] = np.nan  # a gap inside one bin of one component
+    write_rrd(tmp_path / "gap.rrd", [("syn", rec)], model=m, signal_rate_hz=100)
+    values = scalars(read_recording(tmp_path / "gap.rrd")["/runs/syn/cylinders/arm/force"])
+    assert np.isnan(values[:, 0]).sum() == 1  # the bin's first non-finite step
+    assert np.nanmin(values[:, 0]) == np.nanmin(rec["force"][:, 1])
+
+
+def test_signal_rate_bad_values_and_rates(tmp_path):
+    m = mujoco.MjModel.from_xml_string(PRIMITIVES)
+    rec = _synthetic(n=20)
+    for bad in (0, -1.0, math.nan, math.inf, True, "100"):
+        with pytest.raises(UserError, match="^signal_rate_hz: must be a positive"):
+            write_rrd(tmp_path / "bad.rrd", [("syn", rec)], model=m, signal_rate_hz=bad)
+    with pytest.raises(UserError, match=r"^signal_rate_hz: 1001 Hz is above the rate of run 'syn' \(1000 Hz"):
+        write_rrd(tmp_path / "bad.rrd", [("syn", rec)], model=m, signal_rate_hz=1001)
+    assert not list(tmp_path.iterdir())  # checked before anything is written
+    write_rrd(tmp_path / "ok.rrd", [("syn", rec)], model=m, signal_rate_hz=1000)  # the physics rate: every step
+    assert len(read_recording(tmp_path / "ok.rrd")["/runs/syn/cylinders/boom/force"]["t"]) == 20
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate", "0"], "argument --rrd-rate: must be a positive"),
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate=-5"], "argument --rrd-rate: must be a positive"),
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate", "nan"], "argument --rrd-rate: must be a positive"),
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate", "inf"], "argument --rrd-rate: must be a positive"),
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate", "fast"], "argument --rrd-rate: must be a number"),
+    (["reproduce", "--rrd-rate", "-1"], "argument --rrd-rate: must be a positive"),
+    (["simulate", "--doublet", "boom", "--rrd", "x.rrd", "--rrd-rate", "2001"], "--rrd-rate: 2001 Hz is above the physics rate (2000 Hz"),
+    (["simulate", "--doublet", "boom", "--set", "plant.timestep=0.001", "--rrd", "x.rrd", "--rrd-rate", "1500"],
+     "--rrd-rate: 1500 Hz is above the physics rate (1000 Hz"),
+])
+def test_bad_rrd_rate_exits_2_with_one_line(argv, message, tmp_path, monkeypatch, capsys):
+    from excavator_mj.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # the parser's own check
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and message in err, err
+    assert "Traceback" not in err and not list(tmp_path.iterdir())  # nothing ran, nothing written
+
+
+def test_check_rrd_rate_before_the_run():
+    from excavator_mj.review.recording import check_rrd_rate
+
+    check_rrd_rate(None, 0.5e-3)
+    check_rrd_rate(2000.0, 0.5e-3)  # exactly the physics rate: every step
+    with pytest.raises(UserError, match=r"^--rrd-rate: 2100 Hz is above the physics rate \(2000 Hz"):
+        check_rrd_rate(2100.0, 0.5e-3)
+    with pytest.raises(UserError, match=r"^--rrd-rate: must be a positive"):
+        check_rrd_rate(-3.0, 0.5e-3)
+    parser = argparse.ArgumentParser()
+    add_rrd_arguments(parser, rate=True)
+    assert parser.parse_args(["--rrd-rate", "250"]).rrd_rate == 250.0
+    assert parser.parse_args([]).rrd_rate is None

@@ -1,9 +1,19 @@
 """Cost of writing a Rerun recording: a 7 s open-loop run with and without ``write_rrd``.
 
-Run: python tools/bench_recording.py [--duration 7] [--repeat 7] [--png docs/img/recording.png]
-Prints one JSON line. Each repeat times ``Simulator.run`` alone and ``run`` + ``write_rrd``
+Run: python tools/bench_recording.py [--duration 7] [--repeat 7] [--signal-rate HZ] [--png docs/img/recording.png]
+     python tools/bench_recording.py --process [--duration 30] [--repeat 5] [--rrd-rate HZ ...]
+Prints one JSON line.
+
+``--process`` measures the whole process instead: ``excavator-mj simulate --doublet boom
+--duration 30`` with and without ``--rrd`` (and with ``--rrd --rrd-rate HZ`` per rate given), as child
+processes, repeated and interleaved; per child the CPU time (user + system, from
+``resource.getrusage(RUSAGE_CHILDREN)``, every thread of the child, Rerun's encoder included)
+and the wall time. Minima are the main numbers, medians are given too.
+
+In-process mode: Each repeat times ``Simulator.run`` alone and ``run`` + ``write_rrd``
 (interleaved, so load from other processes hits both alike); the minima are the main numbers
-(least disturbed by other processes on a shared machine), the median ratio is given too. The
+(least disturbed by other processes on a shared machine), the median ratio is given too. Wall and
+CPU time (``time.process_time``, every thread: Rerun's encoder included) are both given. The
 one-off ``import rerun`` is timed separately: a CLI pays it once per process, only with --rrd.
 
 ``--png FILE`` also records the same run with a tip push and renders one frame of that
@@ -184,12 +194,75 @@ def render_preview(rrd: Path, png: Path, t_frame: float) -> None:
     plt.close(fig)
 
 
+def _child(cmd: list[str]) -> tuple[float, float]:
+    """(CPU s, wall s) of one child process run to completion (its output discarded)."""
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), wall
+
+
+def process_bench(duration: float, repeat: int, rates=()) -> dict:
+    """Whole-process cost: ``simulate --doublet boom`` without / with ``--rrd`` (interleaved)."""
+    import os
+
+    exe = [sys.executable, "-m", "excavator_mj"]
+    base = [*exe, "simulate", "--doublet", "boom", "--duration", f"{duration:g}"]
+    with tempfile.TemporaryDirectory() as tmp:
+        rrd = str(Path(tmp) / "bench.rrd")
+        variants = {"plain": base, "rrd": [*base, "--rrd", rrd]}
+        for rate in rates:
+            variants[f"rrd_rate_{rate:g}"] = [*base, "--rrd", rrd, "--rrd-rate", f"{rate:g}"]
+        sizes = {}
+        for name, cmd in variants.items():  # warm-up: page cache, .pyc files
+            _child(cmd)
+            if name != "plain":
+                sizes[name] = os.path.getsize(rrd)
+        cpu = {k: [] for k in variants}
+        wall = {k: [] for k in variants}
+        for _ in range(repeat):
+            for name, cmd in variants.items():
+                c, w = _child(cmd)
+                cpu[name].append(c)
+                wall[name].append(w)
+    out = {"mode": "process", "command": " ".join(base[3:]), "duration_s": duration, "repeats": repeat}
+    for name in variants:
+        out[f"{name}_cpu_s"] = round(min(cpu[name]), 3)
+        out[f"{name}_wall_s"] = round(min(wall[name]), 3)
+        out[f"{name}_cpu_median_s"] = round(statistics.median(cpu[name]), 3)
+    for name in variants:
+        if name == "plain":
+            continue
+        out[f"{name}_ratio_cpu"] = round(min(cpu[name]) / min(cpu["plain"]), 3)
+        out[f"{name}_ratio_wall"] = round(min(wall[name]) / min(wall["plain"]), 3)
+        out[f"{name}_ratio_cpu_median"] = round(statistics.median(cpu[name]) / statistics.median(cpu["plain"]), 3)
+        out[f"{name}_bytes"] = sizes[name]
+    out["ratio_target"] = 1.2
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=7.0, help="simulated seconds (default 7)")
-    p.add_argument("--repeat", type=int, default=7, help="timed repeats of each variant (default 7)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds (default 7; 30 with --process)")
+    p.add_argument("--repeat", type=int, default=None, help="timed repeats of each variant (default 7; 5 with --process)")
     p.add_argument("--png", type=Path, default=None, help="also render a frame of a recorded run to this PNG")
+    p.add_argument("--process", action="store_true",
+                   help="time whole `excavator-mj simulate --doublet boom` processes with and without --rrd")
+    p.add_argument("--rrd-rate", type=float, action="append", default=[], metavar="HZ",
+                   help="with --process: also time --rrd --rrd-rate HZ (repeatable)")
+    p.add_argument("--signal-rate", type=float, default=None, metavar="HZ",
+                   help="in-process mode: write_rrd(..., signal_rate_hz=HZ) (default: every step)")
     args = p.parse_args(argv)
+    if args.process:
+        print(json.dumps(process_bench(args.duration or 30.0, args.repeat or 5, args.rrd_rate)))
+        return 0
+    args.duration = 7.0 if args.duration is None else args.duration
+    args.repeat = 7 if args.repeat is None else args.repeat
 
     t0 = time.perf_counter()
     import rerun  # noqa: F401
@@ -198,22 +271,26 @@ def main(argv=None) -> int:
 
     import_s = time.perf_counter() - t0
     sim = Simulator()
+    rate = {} if args.signal_rate is None else {"signal_rate_hz": args.signal_rate}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.rrd"
         rec = sim.run(args.duration, command=command)  # warm-up (caches, first-call costs)
-        write_rrd(path, [("open-loop", rec)], model=sim.model, info=sim.info, recording_id="bench")
-        plain, recorded, writes = [], [], []
+        write_rrd(path, [("open-loop", rec)], model=sim.model, info=sim.info, recording_id="bench", **rate)
+        plain, recorded, writes, cpu_plain, cpu_recorded, cpu_writes = [], [], [], [], [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sim.run(args.duration, command=command)
             plain.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            cpu_plain.append(time.process_time() - c0)
+            t0, c0 = time.perf_counter(), time.process_time()
             rec = sim.run(args.duration, command=command)
-            t1 = time.perf_counter()
-            write_rrd(path, [("open-loop", rec)], model=sim.model, info=sim.info, recording_id="bench")
-            t2 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
+            write_rrd(path, [("open-loop", rec)], model=sim.model, info=sim.info, recording_id="bench", **rate)
+            t2, c2 = time.perf_counter(), time.process_time()
             recorded.append(t2 - t0)
             writes.append(t2 - t1)
+            cpu_recorded.append(c2 - c0)
+            cpu_writes.append(c2 - c1)
         size = path.stat().st_size
         if args.png is not None:
             pic = sim.run(args.duration, command=command, f_ext=push)
@@ -231,8 +308,13 @@ def main(argv=None) -> int:
         "write_s": round(min(writes), 4),
         "ratio": round(min(recorded) / min(plain), 3),
         "ratio_median": round(statistics.median(recorded) / statistics.median(plain), 3),
+        "run_cpu_s": round(min(cpu_plain), 4),
+        "run_and_write_cpu_s": round(min(cpu_recorded), 4),
+        "write_cpu_s": round(min(cpu_writes), 4),
+        "ratio_cpu": round(min(cpu_recorded) / min(cpu_plain), 3),
         "ratio_target": 1.2,
         "rrd_bytes": size,
+        "signal_rate_hz": args.signal_rate,
         "rerun_import_s": round(import_s, 3),
     }))
     return 0

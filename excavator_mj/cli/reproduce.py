@@ -34,6 +34,7 @@ def add_arguments(p) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="scenario override, e.g. disturbance.amplitude=8000")
     p.add_argument("--identify", action="store_true", help="re-run the identification even if control/identified.toml exists")
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    recording.add_rrd_rate_argument(p)
     p.add_argument("--no-breakdown", action="store_true", help="skip the extra runs that split the error by cause")
     p.add_argument("--no-studies", action="store_true",
                    help="skip the robustness (Monte-Carlo) and paper-conditions (load grid) studies")
@@ -330,6 +331,7 @@ def run(args) -> int:
     t_start = time.perf_counter()
     out = Path(args.out)
     scn, designs = check_everything(args, out)
+    recording.check_rrd_rate(args.rrd_rate, scenario=scn)
     _say(f"[0/4] checked: scenario, plant, reference, designs {', '.join(designs)}, outputs in {out}/")
 
     with OutputDir(out, owned=[*OUT_FILES, "identification/*.png", *(f"{d}/*.png" for d in MACHINE_DIRS)]) as staged:
@@ -394,7 +396,8 @@ def run(args) -> int:
         if not args.no_rrd:
             recording.write_rrd(staged.path / "reproduce.rrd", [(r.label, r.record) for r in runs],
                                 scenario_text=json.dumps({k: v for k, v in scn.items() if not k.startswith("_")}, indent=2),
-                                design_text=json.dumps(dsum, indent=2, default=float), recording_id="excavator_mj-reproduce")
+                                design_text=json.dumps(dsum, indent=2, default=float), recording_id="excavator_mj-reproduce",
+                                signal_rate_hz=args.rrd_rate)
         stopped = [r for r in runs if r.error]
         if stopped:  # a failed job never replaces a good output: it goes beside it
             final = partial_dir(out)

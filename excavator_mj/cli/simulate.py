@@ -45,7 +45,7 @@ def add_arguments(p) -> None:
     closed.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (overrides controller.kind)")
     closed.add_argument("--json", metavar="FILE", help="write the run's metrics as JSON")
     closed.add_argument("--out", metavar="DIR", help="write record.npz, metrics.json and figures into DIR")
-    recording.add_rrd_arguments(p)
+    recording.add_rrd_arguments(p, rate=True)
 
 
 FIGURES = ["fig12_boom.png", "fig12_arm.png", "fig12_bucket.png", "fig13_tip_path.png", "fig14_tip_error.png"]
@@ -117,6 +117,7 @@ def run(args) -> int:
     else:
         command = Doublet(args.doublet or "boom", args.amplitude, args.width)
     sim = Simulator(params)
+    recording.check_rrd_rate(args.rrd_rate, sim.dt)
     label = args.command or f"doublet {args.doublet or 'boom'}"
     try:
         rec = sim.run(args.duration, command=command, meta={"command": label})
@@ -126,7 +127,7 @@ def run(args) -> int:
             exc.record.save(partial_path(args.record))
             kept.append(str(partial_path(args.record)))
         if args.rrd is not None and recording.write_partial_rrd(partial_path(args.rrd), exc, label="open_loop",
-                                                                model=sim.model):
+                                                                model=sim.model, signal_rate_hz=args.rrd_rate):
             kept.append(str(partial_path(args.rrd)))
         raise SimulationDiverged(f"{exc}" + (f"; partial output: {', '.join(kept)}" if kept else "")) from None
     print(_summary(rec), flush=True)
@@ -135,7 +136,7 @@ def run(args) -> int:
             rec.save(files.stage(args.record))
         if args.rrd is not None or args.spawn:
             recording.write_rrd(files.stage(args.rrd) if args.rrd is not None else None, [("open_loop", rec)],
-                                spawn=args.spawn and args.rrd is None, model=sim.model,
+                                spawn=args.spawn and args.rrd is None, model=sim.model, signal_rate_hz=args.rrd_rate,
                                 params_text=json.dumps(rec.meta["params"], indent=2))
         files.commit()
     if args.record is not None:
@@ -184,6 +185,7 @@ def run_closed_loop(args) -> int:
     if "_pump_timing" in scn:
         print(pumps_line(scn["_pump_timing"]), flush=True)
     check_run_size(scn, load_design(scn["controller"].get("design") or default_design(scn["controller"]["kind"])))
+    recording.check_rrd_rate(args.rrd_rate, scenario=scn)
     result = run_task(scn)
     m = result.metrics
     m["plant"] = scn.get("_plant", "paper")  # the --params preset or file the run is on
@@ -203,7 +205,7 @@ def run_closed_loop(args) -> int:
             kept.append(str(where(args.record)))
         if args.rrd is not None:
             recording.write_rrd(files.stage(where(args.rrd)), [(result.label, result.record)],
-                                scenario_text=json.dumps(m["scenario"], indent=2))
+                                scenario_text=json.dumps(m["scenario"], indent=2), signal_rate_hz=args.rrd_rate)
             kept.append(str(where(args.rrd)))
         if args.out is not None:
             out = partial_dir(args.out) if failed else Path(args.out)
@@ -227,7 +229,7 @@ def run_closed_loop(args) -> int:
             recording.open_viewer(where(args.rrd))
         else:
             recording.write_rrd(None, [(result.label, result.record)], spawn=True,
-                                scenario_text=json.dumps(m["scenario"], indent=2))
+                                scenario_text=json.dumps(m["scenario"], indent=2), signal_rate_hz=args.rrd_rate)
     if failed:
         raise SimulationDiverged(f"{result.error}" + (f"; partial output: {', '.join(kept)}" if kept else ""))
     return 0

@@ -7,6 +7,8 @@ so recording costs nothing inside the simulation loop. Everything sits on one ti
 Several runs go into ONE recording, each under ``/runs/<label>/``: the default blueprint shows one
 3D view per run beside time-series panels in which the runs are overlaid, so a reviewer compares
 controllers on the same axes. Units are the record's (SI, radians); every series name says its unit.
+Signals are at every recorded step, or down-sampled (``signal_rate_hz``): per bin of steps, the
+samples holding each component's minimum and maximum, so every extreme stays visible.
 
 Determinism: the chunks are built columnar (each one Arrow record batch in Rerun's chunk layout,
 ``Chunk.from_record_batch``) and given row and chunk ids from a counter seeded by the recording id instead of Rerun's
@@ -45,19 +47,67 @@ _ARROW_LENGTH = 2.0  # m: the largest disturbance force of a run is drawn this l
 
 
 # -- CLI helpers -----------------------------------------------------------------------------------
-def add_rrd_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--rrd FILE`` and ``--spawn`` to a subcommand's parser (see ``write_from_args``)."""
+def add_rrd_arguments(parser: argparse.ArgumentParser, *, rate: bool = False) -> None:
+    """Add ``--rrd FILE`` and ``--spawn`` to a subcommand's parser (see ``write_from_args``);
+    with ``rate=True`` also ``--rrd-rate HZ`` (``add_rrd_rate_argument``)."""
     parser.add_argument("--rrd", metavar="FILE", type=Path, default=None,
                         help="write a Rerun recording of the run(s) to FILE (open with: rerun FILE)")
     parser.add_argument("--spawn", action="store_true",
                         help="also open the recording in a Rerun viewer, if one can be started")
+    if rate:
+        add_rrd_rate_argument(parser)
+
+
+def _rate_hz(text: str) -> float:
+    """``--rrd-rate`` value: a positive, finite number of samples per second (else one-line exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of samples per second [Hz], got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive, finite number of samples per second [Hz], got {text!r}")
+    return value
+
+
+def add_rrd_rate_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rrd-rate HZ`` (``args.rrd_rate``, default ``None``: every step) to a parser.
+
+    Bad values (not a number, <= 0, non-finite) exit 2 with one line from the parser; a rate
+    above the physics rate is caught by ``check_rrd_rate`` once the time step is known."""
+    parser.add_argument("--rrd-rate", metavar="HZ", type=_rate_hz, default=None, dest="rrd_rate",
+                        help="down-sample the recording's signals to bins of 1/HZ s, keeping each bin's "
+                             "minimum and maximum sample per signal (default: every simulation step)")
+
+
+def check_rrd_rate(rate: float | None, timestep: float | None = None, *, scenario: dict | None = None,
+                   flag: str = "--rrd-rate") -> None:
+    """``UserError`` naming ``flag`` if ``rate`` [Hz] is above the physics rate ``1 / timestep``
+    (the time step given, or a scenario's plant time step); ``None`` (every step) always passes.
+    For a CLI to call before the run."""
+    if rate is None:
+        return
+    _check_rate(rate, flag)
+    if timestep is None and scenario is not None:
+        from ..task.scenario import scenario_params
+
+        timestep = scenario_params(scenario).plant.timestep
+    if timestep is not None and rate * float(timestep) > 1.0 + 1e-9:
+        raise UserError(f"{flag}: {rate:g} Hz is above the physics rate ({1.0 / float(timestep):g} Hz, "
+                        f"time step {float(timestep):g} s); give at most that")
+
+
+def _check_rate(rate, name: str) -> None:
+    if isinstance(rate, bool) or not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+        raise UserError(f"{name}: must be a positive, finite number of samples per second [Hz], got {rate!r}")
 
 
 def write_from_args(args: argparse.Namespace, runs, **kwargs) -> Path | None:
-    """Write ``runs`` to ``args.rrd`` and/or open a viewer (``args.spawn``); ``None`` if neither was asked."""
+    """Write ``runs`` to ``args.rrd`` and/or open a viewer (``args.spawn``), signals at
+    ``args.rrd_rate`` if set; ``None`` if neither was asked."""
     path, spawn = getattr(args, "rrd", None), bool(getattr(args, "spawn", False))
     if path is None and not spawn:
         return None
+    kwargs.setdefault("signal_rate_hz", getattr(args, "rrd_rate", None))
     return write_rrd(path, runs, spawn=spawn, **kwargs)
 
 
@@ -88,13 +138,17 @@ def write_rrd(
     recording_id: str | None = None,
     application_id: str = "excavator_mj",
     display_rate_hz: float = 50,
+    signal_rate_hz: float | None = None,
 ) -> Path | None:
     """Write ``runs`` (a list of ``(label, Record)``) as one Rerun recording to ``path`` (atomic).
 
     ``model`` (the run's MjModel; rebuilt from each record's ``meta["params"]`` if omitted) gives
     the 3D geometry; ``info`` (``ModelInfo``) is optional. The texts are stored as documents.
     Body poses, cylinders and the tip force are drawn at ``display_rate_hz`` [Hz]; signals at
-    every recorded step. ``recording_id`` fixes the recording id (default: a fresh random one).
+    every recorded step, or with ``signal_rate_hz`` [Hz] down-sampled to bins of
+    ``round(1 / (signal_rate_hz * dt))`` steps, of which each signal keeps the samples with each
+    component's minimum and maximum (plus the first and last step, and the first non-finite
+    sample of a bin, so gaps stay gaps). ``recording_id`` fixes the recording id (default: a fresh random one).
     ``spawn`` also opens the finished file in a Rerun viewer if one can be started (with
     ``path=None`` the file goes to the temporary directory). Returns the path written, ``None``
     if nothing was (``path=None`` and no viewer).
@@ -104,6 +158,7 @@ def write_rrd(
         raise UserError("rrd: give a file to write (or spawn=True to open a viewer)")
     if not (isinstance(display_rate_hz, (int, float)) and math.isfinite(display_rate_hz) and display_rate_hz > 0):
         raise UserError(f"display_rate_hz: must be a positive number of frames per second, got {display_rate_hz!r}")
+    strides = [_signal_stride(label, record, signal_rate_hz) for label, _, record in runs]
     viewer = _viewer_command() if spawn else None
     if path is None and viewer is None:
         return None
@@ -132,7 +187,7 @@ def write_rrd(
             for k, (label, key, record) in enumerate(runs):
                 m, qadr = models.get(record)
                 _log_run(out, f"/runs/{key}", label, record, m, qadr, _PALETTE[k % len(_PALETTE)],
-                         display_rate_hz, prefix=len(runs) > 1)
+                         display_rate_hz, prefix=len(runs) > 1, stride=strides[k])
             rec.flush()
             complete = True
         finally:
@@ -194,6 +249,54 @@ def _check_runs(runs) -> list[tuple[str, str, object]]:
     return out
 
 
+def _signal_stride(label: str, record, rate) -> int:
+    """Steps per down-sampling bin of a record's signals (1: every step)."""
+    if rate is None:
+        return 1
+    _check_rate(rate, "signal_rate_hz")
+    t = np.asarray(record["t"], dtype=float)
+    dt = float(t[1] - t[0]) if len(t) >= 2 else 0.0
+    if not dt > 0:
+        return 1
+    if rate * dt > 1.0 + 1e-9:
+        raise UserError(f"signal_rate_hz: {rate:g} Hz is above the rate of run {label!r} "
+                        f"({1.0 / dt:g} Hz, time step {dt:g} s)")
+    return max(1, int(round(1.0 / (rate * dt))))
+
+
+def _bin_rows(values: np.ndarray, stride: int) -> np.ndarray:
+    """Rows kept of ``values`` (n, k) down-sampled to bins of ``stride`` rows: per bin and column
+    the rows of the minimum and the maximum, the bin's first non-finite row, and the first and
+    last row. Sorted, unique; every row if ``stride`` is 1."""
+    n = len(values)
+    if stride <= 1 or n <= 2:
+        return np.arange(n)
+    cols = np.ascontiguousarray(np.asarray(values, dtype=np.float64).reshape(n, -1).T)  # (k, n): bins contiguous
+    finite = np.isfinite(cols)
+    clean = bool(finite.all())
+    keep = np.zeros(n, dtype=bool)  # a mask, not np.unique: sorted for free, and faster
+    keep[[0, n - 1]] = True
+    full = n // stride * stride
+    for a, b in ((0, full), (full, n)):  # whole bins (a reshaped view), then the partial last one
+        if b <= a:
+            continue
+        w = b - a if a == full else stride
+        v = cols[:, a:b].reshape(len(cols), -1, w)
+        base = a + np.arange(v.shape[1]) * w
+        if clean:
+            lo, hi = v.argmin(axis=2), v.argmax(axis=2)
+        else:
+            bad = ~finite[:, a:b].reshape(v.shape)
+            lo = np.where(bad, np.inf, v).argmin(axis=2)
+            hi = np.where(bad, -np.inf, v).argmax(axis=2)
+            gap = bad.any(axis=0)  # (bins, w): a row with any component non-finite
+            has = gap.any(axis=1)
+            keep[(gap.argmax(axis=1) + base)[has]] = True
+        keep[(lo + base).ravel()] = True
+        keep[(hi + base).ravel()] = True
+    return np.flatnonzero(keep)
+
+
 _REQUIRED = {"t": 1, "q": 3, "tip": 2, "p1": 3, "p2": 3, "force": 3, "spool": 3, "command": 3, "f_ext": 2}
 _OPTIONAL = {"h": 3, "ref": 3, "dhat": 3, "f_soil": 2, "fill": 1, "depth": 1}
 
@@ -224,9 +327,12 @@ def _desc(d) -> tuple:
 
 
 def _lists(values: pa.Array, lengths) -> pa.ListArray:
-    """Rows of a component column: row ``k`` holds ``lengths[k]`` consecutive ``values``."""
-    offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
-    np.cumsum(lengths, out=offsets[1:])
+    """Rows of a component column: row ``k`` holds ``lengths[k]`` consecutive ``values`` (an int: all rows)."""
+    if isinstance(lengths, int):  # every row ``lengths`` long (> 0)
+        offsets = np.arange(0, len(values) + 1, lengths, dtype=np.int32)
+    else:
+        offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+        np.cumsum(lengths, out=offsets[1:])
     return pa.ListArray.from_arrays(pa.array(offsets), values)
 
 
@@ -268,18 +374,26 @@ class _Chunks:
             self._fields[key] = pa.field(comp, typ, metadata=meta)
         return self._fields[key]
 
+    @staticmethod
+    def times(t_ns) -> tuple:
+        """A ``sim_time`` column (field, array) for ``send``; built once, shared by the chunks at the same times."""
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        ordered = b"true" if bool(np.all(t_ns[1:] >= t_ns[:-1])) else b"false"
+        field = pa.field(TIMELINE, pa.duration("ns"), metadata={
+            b"rerun:kind": b"index", b"rerun:index_name": TIMELINE.encode(), b"rerun:is_sorted": ordered})
+        return field, pa.array(t_ns.view("timedelta64[ns]"))
+
     def send(self, entity: str, t_ns, items) -> None:
-        """One chunk: ``items`` are ``(descriptor triple, list array)``; static if ``t_ns`` is None."""
+        """One chunk: ``items`` are ``(descriptor triple, list array)``; static if ``t_ns`` is None.
+        ``t_ns``: times [ns of sim_time] or a column from ``times``."""
         n = len(items[0][1])
         chunk_id = self._take(1)[0]
         rows = pa.FixedSizeBinaryArray.from_buffers(pa.binary(16), n, [None, pa.py_buffer(self._take(n).tobytes())])
         fields, arrays = [pa.field("rerun.controls.RowId", pa.binary(16), nullable=False, metadata=_ROW_META)], [rows]
         if t_ns is not None:
-            t_ns = np.asarray(t_ns, dtype=np.int64)
-            ordered = b"true" if bool(np.all(t_ns[1:] >= t_ns[:-1])) else b"false"
-            fields.append(pa.field(TIMELINE, pa.duration("ns"), metadata={
-                b"rerun:kind": b"index", b"rerun:index_name": TIMELINE.encode(), b"rerun:is_sorted": ordered}))
-            arrays.append(pa.array(t_ns.view("timedelta64[ns]")))
+            field, column = t_ns if isinstance(t_ns, tuple) else self.times(t_ns)
+            fields.append(field)
+            arrays.append(column)
         for desc, arr in items:
             fields.append(self._field(desc, arr.type))
             arrays.append(arr)
@@ -465,8 +579,10 @@ def _finite_any(a) -> bool:
     return a is not None and bool(np.isfinite(a).any())
 
 
-def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, prefix: bool) -> None:
-    """All entities of one run under ``P``: signals at every step, the 3D scene, the meta text."""
+def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, prefix: bool,
+             stride: int = 1) -> None:
+    """All entities of one run under ``P``: signals at every step (or down-sampled to bins of
+    ``stride`` steps, ``_bin_rows``), the 3D scene, the meta text."""
     rr = out.rr
     t = np.asarray(record["t"], dtype=float)
     t_ns = np.round(t * 1e9).astype(np.int64)
@@ -480,14 +596,21 @@ def _log_run(out: _Chunks, P: str, label: str, record, m, qadr, color, rate, *, 
     d_names, d_colors = _desc(rr.SeriesLines.descriptor_names()), _desc(rr.SeriesLines.descriptor_colors())
     d_scalars = _desc(rr.Scalars.descriptor_scalars())
 
+    every = out.times(t_ns) if n and stride == 1 else None  # one sim_time column shared by the full-rate signals
+
     def scalars(entity, values, names, colors):  # arrow built directly: no per-value conversion
         k = len(names)
         values = np.ascontiguousarray(values, dtype=np.float64).reshape(n, k)
         packed = [(int(r) << 24) | (int(g) << 16) | (int(b) << 8) | 255 for r, g, b in colors]
         out.send(entity, None, [(d_colors, _lists(pa.array(packed, pa.uint32()), [k])),
                                 (d_names, _lists(pa.array([tag + s for s in names], pa.string()), [k]))])
-        if n:
-            out.send(entity, t_ns, [(d_scalars, _lists(pa.array(values.ravel()), np.full(n, k)))])
+        if not n:
+            return
+        times = every
+        if stride > 1:
+            rows = _bin_rows(values, stride)
+            values, times = values[rows], t_ns[rows]
+        out.send(entity, times, [(d_scalars, _lists(pa.array(values.ravel()), k))])
 
     # time series at every recorded step
     for i, j in enumerate(JOINTS):
