@@ -30,7 +30,6 @@ from typing import Sequence
 
 import mujoco
 import mujoco.batch
-import numba
 import numpy as np
 
 from ..errors import UserError
@@ -305,46 +304,34 @@ class BatchSimulator:
             keep = np.asarray(cols[0], dtype=np.int64)
         tables = np.ascontiguousarray(tables.transpose(1, 0, 2))  # (steps, n, 2)
         rows = np.zeros(n, dtype=np.int64)
-        hydraulics_step, record_rows, apply_tip_force = kn.hydraulics_step, kn.record_rows, kn.apply_tip_force
-        friction = kn.seal_friction_step if any(kn.stribeck(p) for p in params) else None
-        linear_step = kn.linear_step
+        use_friction = any(kn.stribeck(p) for p in params)
         any_load, any_closed = bool(has_load.any()), bool(closed.any())
         open_loop = ~closed  # the members driven by the command table
-        all_closed = bool(closed.all())
         all_open = commands is not None and not closed.any()
         last = int(steps.min())  # before this step nobody finishes
         all_running = True
         ids_run = np.arange(n)  # the running members, once some have stopped
         next_stop = last  # the next step at which a running member finishes
+        compact = cols is not None
+        if not compact:
+            rec_kept, keep = np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64)
+        else:
+            rec_kept = rec
+        batch_step = kn.batch_step
         for i in range(nmax + 1):
             t = i * dt
-            if any_closed and i % ratio == 0:
-                if not all_running:
-                    active = closed & (status == 0)
-                sensors_step(i, 0 if row is None else row(i // ratio), True, qpos, qvel, state, hist, sens, noise,
-                             sensed, status, active)
-                _controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
-                linear_step(z, H, G, ctl_out, xnext, nx, iu, active, overlap)
-                _controller_outputs(active, ctl_out, z, iq, cmd, ref, dhat)
-            elif delayed:
-                sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise, sensed, status, active)
+            control = any_closed and i % ratio == 0
+            if control and not all_running:
+                active = closed & (status == 0)
             if all_open:
                 cmd[:] = commands[:, i]
-            elif commands is not None:
+            elif commands is not None:  # the open-loop members (the controllers write the others)
                 cmd[open_loop] = commands[open_loop, i]
-            hydraulics_step(cmd, ten_len, state, cyl, simc, status, ctrl)
-            if friction is not None:
-                friction(ten_vel, cyl, status, ctrl)
-            fext = tables[i]  # (n, 2) [N], zero without a load
-            if any_load:
-                apply_tip_force(fext, tip, com, xfrc)
-            if cols is None:
-                record_rows(rec_view, i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
-                            status, sensed)
-            else:
-                record_rows(rec_view, 0, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
-                            status, sensed)
-                _gather(rec_view, rec, i, keep, status)
+            batch_step(i, t, control, 0 if (row is None or not control) else row(i // ratio), delayed, qpos, qvel,
+                       state, hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last,
+                       ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl,
+                       simc, ctrl, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
+                       damping, compact, rec_kept, keep)
             if all_running:
                 if i < last and not status.any():
                     batch.step(stage=_VEL)
@@ -405,46 +392,6 @@ def record_columns(fields) -> tuple[list[int], list[tuple[str, int]]]:
             layout.append((name, w))
         col += w
     return idx, layout
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row):
-    """The controllers' input vector z of every simulation at time ``t`` [s]: the sensed angles
-    and the reference row (angles, rates, accelerations) of its tabulated reference (held
-    after its end)."""
-    for s in range(z.shape[0]):
-        for c in range(3):
-            z[s, iq + c] = sensed[s, c]
-        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
-        if t > ref_end[s]:
-            k = hold_row[s]
-        for c in range(9):
-            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
-    return 0
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _controller_outputs(active, out, z, iq, cmd, ref, dhat):
-    """The valve commands, the reference angles and the load estimates of the stepped controllers."""
-    for s in range(out.shape[0]):
-        if not active[s]:
-            continue
-        for c in range(3):
-            cmd[s, c] = out[s, c]
-            ref[s, c] = z[s, iq + 3 + c]
-            dhat[s, c] = out[s, 3 + c]
-    return 0
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _gather(row, rec, i, keep, status):
-    """Step ``i``'s kept columns of every running simulation's scratch row into the record."""
-    for s in range(row.shape[0]):
-        if status[s] != 0:
-            continue
-        for c in range(keep.shape[0]):
-            rec[i, s, c] = row[s, 0, keep[c]]
-    return 0
 
 
 _MODEL_PLANT = ("payload_kg", "viscous_friction", "timestep", "gravity")

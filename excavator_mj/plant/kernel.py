@@ -927,3 +927,76 @@ def supply_start(simc) -> tuple[float, float]:
     ps, eps = supply_steady_state(mode, simc[PT], simc[PS], simc[MARGIN], simc[CUTOFF], simc[BAND], simc[QMAX], 0.0,
                                   simc[CLEAK], simc[PT], simc[PMAIN], simc[GREL])
     return float(ps), float(eps)
+
+
+# -- the batch engine's step: every kernel of one step in one call (one GIL release) -----------
+@numba.njit(**_JIT)
+def controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row):
+    """The stacked controllers' input vector z (:func:`linear_step`) of every simulation at
+    time ``t`` [s]: the sensed angles and the row (angles, rates, accelerations) of its
+    tabulated reference (``ref_tab[ref_of[s]]``, every ``ref_period[s]`` s, held after
+    ``ref_end[s]`` at ``hold_row[s]``)."""
+    for s in range(z.shape[0]):
+        for c in range(3):
+            z[s, iq + c] = sensed[s, c]
+        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
+        if t > ref_end[s]:
+            k = hold_row[s]
+        for c in range(9):
+            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
+    return 0
+
+
+@numba.njit(**_JIT)
+def controller_outputs(active, out, z, iq, cmd, ref, dhat):
+    """The valve commands, reference angles and load estimates of the stepped controllers."""
+    for s in range(out.shape[0]):
+        if not active[s]:
+            continue
+        for c in range(3):
+            cmd[s, c] = out[s, c]
+            ref[s, c] = z[s, iq + 3 + c]
+            dhat[s, c] = out[s, 3 + c]
+    return 0
+
+
+@numba.njit(**_JIT)
+def gather_columns(row, rec, i, keep, status):
+    """Step ``i``'s kept columns ``keep`` of every running simulation's scratch row
+    ``row`` (N, 1, WIDTH) into the record ``rec`` (steps, N, len(keep))."""
+    for s in range(row.shape[0]):
+        if status[s] != 0:
+            continue
+        for c in range(keep.shape[0]):
+            rec[i, s, c] = row[s, 0, keep[c]]
+    return 0
+
+
+@numba.njit(**_JIT)
+def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status, active,
+               z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap,
+               cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, friction, any_load, tables, tip, com, xfrc,
+               rec, row_i, damping, compact, rec_kept, keep):
+    """One step of the batch engine before ``Batch.step``, in the order of ``Simulator.run``:
+    with ``control``, sensors (noise row ``sample_row``) and the stacked controllers; else, with
+    ``delayed`` sensors, their ring; hydraulics (into ``ctrl``), seal friction (``friction``),
+    the tip load ``tables[i]`` (``any_load``) and the record row (``row_i`` of ``rec``, or with
+    ``compact`` a scratch row whose ``keep`` columns go to ``rec_kept[i]``). The same kernels
+    as one call each, so the same numbers."""
+    if control:
+        sensors_step(i, sample_row, True, qpos, qvel, state, hist, sens, noise, sensed, status, active)
+        controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
+        linear_step(z, H, G, ctl_out, xnext, nx, iu, active, overlap)
+        controller_outputs(active, ctl_out, z, iq, cmd, ref, dhat)
+    elif delayed:
+        sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise, sensed, status, active)
+    hydraulics_step(cmd, ten_len, state, cyl, simc, status, ctrl)
+    if friction:
+        seal_friction_step(ten_vel, cyl, status, ctrl)
+    fext = tables[i]
+    if any_load:
+        apply_tip_force(fext, tip, com, xfrc)
+    record_rows(rec, row_i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping, status, sensed)
+    if compact:
+        gather_columns(rec, rec_kept, i, keep, status)
+    return 0
