@@ -132,7 +132,7 @@ class BatchSimulator:
         results: list[BatchResult | None] = [None] * n
         commands = None if commands is None else np.asarray(commands)
         cols = None if fields is None else record_columns(fields)
-        shards = self.shards()
+        shards = self.shards(steps)
 
         def run_shard(ids):
             return ids, self._run_group(ids, durations[ids], steps[ids], q0[ids], [controllers[i] for i in ids],
@@ -150,17 +150,27 @@ class BatchSimulator:
                 results[i] = r
         return results
 
-    def shards(self) -> list[list[int]]:
+    def shards(self, steps=None) -> list[list[int]]:
         """The simulations of each thread: every model-layout group split into up to
         ``nthread`` (0: the CPU count) contiguous shards of at least ``MIN_SHARD`` runs, each
         stepped by its own thread on its own single-threaded ``mujoco.batch.Batch``, the
         hydraulics, controllers and record included: the whole loop runs in parallel, not only
-        MuJoCo's part (the kernels release the GIL). Records do not depend on the sharding."""
+        MuJoCo's part (the kernels release the GIL). With ``steps`` (each simulation's step
+        count) the shards get equal shares of steps (longest first, each to the least loaded
+        shard), else equal counts. Records do not depend on the sharding."""
         workers = self.nthread or os.cpu_count() or 1
         out = []
         for group in self._groups:
             k = max(1, min(workers, len(group) // MIN_SHARD))
-            out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), k)]
+            if steps is None or k == 1:
+                out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), k)]
+                continue
+            parts, load = [[] for _ in range(k)], [0] * k
+            for i in sorted(group, key=lambda i: (-int(steps[i]), i)):
+                j = load.index(min(load))
+                parts[j].append(int(i))
+                load[j] += int(steps[i])
+            out += [sorted(p) for p in parts]
         return out
 
     @staticmethod
