@@ -110,6 +110,58 @@ def orifice(p0, p_port, g, dp_tr, sqrt_dp_tr):
 
 
 @numba.njit(**_JIT)
+def saturated(u):
+    """A valve command clipped to [-1, 1]; NaN stays NaN (the callers stop the run on it)."""
+    if -1.0 <= u <= 1.0:
+        return u
+    if u > 1.0:
+        return 1.0
+    if u < -1.0:
+        return -1.0
+    return u
+
+
+@numba.njit(**_JIT)
+def _paper_cylinder(st, i, c, u, hi, bulk, dt_bulk, ps, pt, plo, phi, dp_tr, sq):
+    """Cylinder ``i`` of one simulation's paper plant over one (sub-)step (eqs. 1-4): the spool
+    lag toward ``u`` (``c[GAIN]``), the exact compression to length ``hi`` [m], the
+    backward-Euler orifice update (``dt_bulk`` = dt K_m), the relief/cavitation clip. Writes
+    the spool, volumes and pressures into ``st`` (NSTATE, 3); returns (the signed opening,
+    head inflow, rod outflow [m^3/s], both 0 with the valve closed). The volumes must be
+    positive (the callers check)."""
+    x = st[SPOOL, i]
+    x += c[GAIN] * (u - x)
+    if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
+        x = u
+    st[SPOOL, i] = x
+    v1 = c[A1] * (hi - c[Z]) + c[V01]
+    v2 = c[A2] * (c[ZS] - hi) + c[V02]
+    p1 = st[P1, i] + bulk * math.log(st[V1, i] / v1)
+    p2 = st[P2, i] + bulk * math.log(st[V2, i] / v2)
+    st[V1, i] = v1
+    st[V2, i] = v2
+    xv = x * c[SIGN]
+    q1 = 0.0
+    q2 = 0.0
+    if xv != 0.0:
+        c1 = dt_bulk / v1
+        c2 = dt_bulk / v2
+        if xv > 0.0:
+            n1 = orifice(p1, ps, c1 * c[K] * xv, dp_tr, sq)
+            n2 = orifice(p2, pt, c2 * c[KR] * xv, dp_tr, sq)
+        else:
+            n1 = orifice(p1, pt, -c1 * c[K] * xv, dp_tr, sq)
+            n2 = orifice(p2, ps, -c2 * c[KR] * xv, dp_tr, sq)
+        q1 = (n1 - p1) / c1
+        q2 = (p2 - n2) / c2
+        p1 = n1
+        p2 = n2
+    st[P1, i] = plo if p1 < plo else (phi if p1 > phi else p1)
+    st[P2, i] = plo if p2 < plo else (phi if p2 > phi else p2)
+    return xv, q1, q2
+
+
+@numba.njit(**_JIT)
 def hydraulics_step(cmd, h, state, cyl, simc, status, out):
     """One step of every running simulation's three cylinders (eqs. 1-4).
 
@@ -140,53 +192,20 @@ def hydraulics_step(cmd, h, state, cyl, simc, status, out):
         q_drawn = 0.0  # flow drawn from the supply (meter-in; negative = back into it)
         for i in range(3):
             c = cyl[s, i]
-            u = cmd[s, i]
-            if not (-1.0 <= u <= 1.0):  # saturate; NaN fails every comparison
-                if u > 1.0:
-                    u = 1.0
-                elif u < -1.0:
-                    u = -1.0
-                else:
-                    status[s] = BAD_COMMAND + i
-                    break
-            x = state[s, SPOOL, i]
-            x += c[GAIN] * (u - x)
-            if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
-                x = u
-            state[s, SPOOL, i] = x
+            u = saturated(cmd[s, i])
+            if u != u:  # NaN
+                status[s] = BAD_COMMAND + i
+                break
             hi = h[s, i]
-            v1 = c[A1] * (hi - c[Z]) + c[V01]
-            v2 = c[A2] * (c[ZS] - hi) + c[V02]
-            if not (v1 > 0.0 and v2 > 0.0):
+            if not (c[A1] * (hi - c[Z]) + c[V01] > 0.0 and c[A2] * (c[ZS] - hi) + c[V02] > 0.0):
                 status[s] = BAD_VOLUME + i
                 break
-            p1 = state[s, P1, i] + bulk * math.log(state[s, V1, i] / v1)
-            p2 = state[s, P2, i] + bulk * math.log(state[s, V2, i] / v2)
-            state[s, V1, i] = v1
-            state[s, V2, i] = v2
-            xv = x * c[SIGN]
+            xv, q1, q2 = _paper_cylinder(state[s], i, c, u, hi, bulk, dt_bulk, ps, pt, plo, phi, dp_tr, sq)
+            state[s, Q1, i] = q1
+            state[s, Q2, i] = q2
             if xv != 0.0:
-                c1 = dt_bulk / v1
-                c2 = dt_bulk / v2
-                if xv > 0.0:
-                    n1 = orifice(p1, ps, c1 * c[K] * xv, dp_tr, sq)
-                    n2 = orifice(p2, pt, c2 * c[KR] * xv, dp_tr, sq)
-                else:
-                    n1 = orifice(p1, pt, -c1 * c[K] * xv, dp_tr, sq)
-                    n2 = orifice(p2, ps, -c2 * c[KR] * xv, dp_tr, sq)
-                state[s, Q1, i] = (n1 - p1) / c1
-                state[s, Q2, i] = (p2 - n2) / c2
-                q_drawn += state[s, Q1, i] if xv > 0.0 else -state[s, Q2, i]
-                p1 = n1
-                p2 = n2
-            else:
-                state[s, Q1, i] = 0.0
-                state[s, Q2, i] = 0.0
-            p1 = plo if p1 < plo else (phi if p1 > phi else p1)
-            p2 = plo if p2 < plo else (phi if p2 > phi else p2)
-            state[s, P1, i] = p1
-            state[s, P2, i] = p2
-            f = c[A1] * p1 - c[A2] * p2
+                q_drawn += q1 if xv > 0.0 else -q2
+            f = c[A1] * state[s, P1, i] - c[A2] * state[s, P2, i]
             state[s, FORCE, i] = f
             out[s, i] = f
         state[s, SUP, 0] = ps
@@ -285,15 +304,10 @@ def _circuit_one(s, us, hs, state, cyl, simc, status, out):
     # 2.-3. spools, openings, compression, capacitances; the meter-in paths set up
     for i in range(3):
         c = cyl[s, i]
-        u = us[i]
-        if not (-1.0 <= u <= 1.0):  # saturate; NaN fails every comparison
-            if u > 1.0:
-                u = 1.0
-            elif u < -1.0:
-                u = -1.0
-            else:
-                status[s] = BAD_COMMAND + i
-                return
+        u = saturated(us[i])
+        if u != u:  # NaN
+            status[s] = BAD_COMMAND + i
+            return
         x = st[SPOOL, i]
         if c[WN] > 0.0:
             x, xd = spool_second_order_step(x, st[XD, i], u, c[WN], c[ZETA], dt)
@@ -481,15 +495,10 @@ def _pending_commands(s, cmd, st, status):
     """Saturate simulation ``s``'s commands into ``st[UNEW]`` (they act over the coming step);
     False, with the status set, on a NaN."""
     for i in range(3):
-        u = cmd[s, i]
-        if not (-1.0 <= u <= 1.0):  # saturate; NaN fails every comparison
-            if u > 1.0:
-                u = 1.0
-            elif u < -1.0:
-                u = -1.0
-            else:
-                status[s] = BAD_COMMAND + i
-                return False
+        u = saturated(cmd[s, i])
+        if u != u:  # NaN
+            status[s] = BAD_COMMAND + i
+            return False
         st[UNEW, i] = u
     return True
 
@@ -541,40 +550,12 @@ def _paper_substeps(s, cmd, h, state, cyl, simc, status, out):
         qk = 0.0
         for i in range(3):
             c = cyl[s, i]
-            u = st[UPEND, i]
-            x = st[SPOOL, i]
-            x += c[GAIN] * (u - x)
-            if -1e-9 < x - u < 1e-9:  # the lag has arrived: a closed valve is exactly closed
-                x = u
-            st[SPOOL, i] = x
             hi = _sub_length(st[HPREV, i], h[s, i], k, n)
-            v1 = c[A1] * (hi - c[Z]) + c[V01]
-            v2 = c[A2] * (c[ZS] - hi) + c[V02]
-            p1 = st[P1, i] + bulk * math.log(st[V1, i] / v1)
-            p2 = st[P2, i] + bulk * math.log(st[V2, i] / v2)
-            st[V1, i] = v1
-            st[V2, i] = v2
-            xv = x * c[SIGN]
+            xv, q1, q2 = _paper_cylinder(st, i, c, st[UPEND, i], hi, bulk, dt_bulk, ps, pt, plo, phi, dp_tr, sq)
             if xv != 0.0:
-                c1 = dt_bulk / v1
-                c2 = dt_bulk / v2
-                if xv > 0.0:
-                    n1 = orifice(p1, ps, c1 * c[K] * xv, dp_tr, sq)
-                    n2 = orifice(p2, pt, c2 * c[KR] * xv, dp_tr, sq)
-                else:
-                    n1 = orifice(p1, pt, -c1 * c[K] * xv, dp_tr, sq)
-                    n2 = orifice(p2, ps, -c2 * c[KR] * xv, dp_tr, sq)
-                q1 = (n1 - p1) / c1
-                q2 = (p2 - n2) / c2
                 st[ACC1, i] += q1
                 st[ACC2, i] += q2
                 qk += q1 if xv > 0.0 else -q2
-                p1 = n1
-                p2 = n2
-            p1 = plo if p1 < plo else (phi if p1 > phi else p1)
-            p2 = plo if p2 < plo else (phi if p2 > phi else p2)
-            st[P1, i] = p1
-            st[P2, i] = p2
         q_drawn += qk
     for i in range(3):
         c = cyl[s, i]

@@ -47,20 +47,14 @@ class Record(dict):
     @classmethod
     def from_rows(cls, rows, meta=None) -> "Record":
         """From a (steps, WIDTH) table (or a list of rows) in the column order of ``FIELDS``."""
-        # one contiguous copy first: a batch member's rows are strided (step-major batch record),
-        # and copying each field out of them would touch every cache line once per field
-        table = np.ascontiguousarray(np.asarray(rows, dtype=float).reshape(-1, WIDTH))
-        arrays, col = {}, 0
-        for name, n in COLUMNS:
-            block = table[:, col : col + n]
-            arrays[name] = block[:, 0].copy() if n == 1 else block.copy()
-            col += n
-        return cls(arrays, meta)
+        return cls.from_columns(np.asarray(rows, dtype=float).reshape(-1, WIDTH), COLUMNS, meta)
 
     @classmethod
     def from_columns(cls, table, layout, meta=None) -> "Record":
         """From a (steps, sum of widths) table of some fields: ``layout`` [(field, width)] in
-        column order (a record that keeps only those fields)."""
+        column order (a record that keeps only those fields). One contiguous copy first: a
+        batch member's rows are strided (the step-major batch record), and copying each field
+        out of them would touch every cache line once per field."""
         table = np.ascontiguousarray(table, dtype=float)
         arrays, col = {}, 0
         for name, n in layout:
