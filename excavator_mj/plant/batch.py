@@ -328,6 +328,7 @@ class BatchSimulator:
         else:
             rec_kept = rec
         batch_step = kn.batch_step
+        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
         for i in range(nmax + 1):
             t = i * dt
             control = any_closed and i % ratio == 0
@@ -340,7 +341,7 @@ class BatchSimulator:
             batch_step(i, t, control, 0 if (row is None or not control) else row(i // ratio), delayed, qpos, qvel,
                        state, hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last,
                        ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl,
-                       simc, ctrl, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
+                       simc, ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
                        damping, compact, rec_kept, keep)
             if all_running:
                 if i < last and not status.any():
