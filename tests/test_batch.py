@@ -201,3 +201,23 @@ def test_identification_experiments_on_the_batch_equal_one_by_one():
     for k in a:
         assert np.array_equal(a[k].y, b[k].y) and np.array_equal(a[k].u, b[k].u), k
         assert a[k].margins == b[k].margins
+
+
+def test_an_interrupted_batch_stops_its_threads_promptly():
+    """Ctrl-C during a sharded run: the other shards stop within 100 steps, not at the end."""
+    import _thread
+    import threading
+    import time
+
+    sim = Simulator()
+    batch = BatchSimulator.of(sim, 16, nthread=2)
+    assert len(batch.shards()) == 2
+    cmds = np.zeros((16, 40001, 3))
+    cmds[:, :, 0] = 0.2
+    timer = threading.Timer(0.5, _thread.interrupt_main)
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        batch.run(20.0, commands=cmds)  # 16 x 40000 steps: about 20 s of CPU uninterrupted
+    assert time.perf_counter() - t0 < 5.0
+    assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone

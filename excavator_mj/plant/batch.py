@@ -24,7 +24,7 @@ import json
 import math
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -42,6 +42,11 @@ from .sim import Sensors, Simulator, check_step_count, run_meta
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 FINISHED = 1  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
+
+
+class _Abandoned(Exception):
+    """A shard's loop ends because the run was abandoned by its caller (another shard failed or
+    the user interrupted)."""
 
 
 @dataclass
@@ -140,11 +145,23 @@ class BatchSimulator:
                                         [metas[i] for i in ids], cols)
 
         self._setup_lock = threading.Lock()
+        self._abandon = threading.Event()  # the caller is gone (Ctrl-C, an error): shards stop soon
         if len(shards) == 1:
             done = [run_shard(shards[0])]
         else:
-            with ThreadPoolExecutor(max_workers=len(shards)) as pool:
-                done = list(pool.map(run_shard, shards))
+            pool = ThreadPoolExecutor(max_workers=len(shards))
+            try:
+                futures = [pool.submit(run_shard, ids) for ids in shards]
+                wait(futures, return_when=FIRST_EXCEPTION)
+                for f in futures:  # a shard's failure (a UserError in its set-up, ...) is the run's
+                    if f.done() and f.exception() is not None:
+                        raise f.exception()
+                done = [f.result() for f in futures]
+            except BaseException:
+                self._abandon.set()  # the other shards end within 100 steps instead of running on
+                raise
+            finally:
+                pool.shutdown(wait=True)
         for ids, out in done:
             for i, r in zip(ids, out):
                 results[i] = r
@@ -328,6 +345,7 @@ class BatchSimulator:
         else:
             rec_kept = rec
         batch_step = kn.batch_step
+        abandon = self._abandon
         forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
         for i in range(nmax + 1):
             t = i * dt
@@ -346,6 +364,8 @@ class BatchSimulator:
             if all_running:
                 if i < last and not status.any():
                     batch.step(stage=_VEL)
+                    if i % 100 == 0 and abandon.is_set():
+                        raise _Abandoned
                     if i % 100 == 0 and not np.isfinite(qpos[:, :3].sum() + qvel[:, :3].sum()):
                         all_running = False
                         self._check_finite(qpos, qvel, status, errors, rows, i, t)
@@ -370,6 +390,8 @@ class BatchSimulator:
                 next_stop = int(steps[ids_run].min())
             batch.step(ids_run, stage=_VEL)
             if i % 100 == 0:
+                if abandon.is_set():
+                    raise _Abandoned
                 self._check_finite(qpos, qvel, status, errors, rows, i, t)
                 if status[ids_run].any():
                     ids_run = ids_run[status[ids_run] == 0]
