@@ -152,7 +152,10 @@ class BatchSimulator:
             pool = ThreadPoolExecutor(max_workers=len(shards))
             try:
                 futures = [pool.submit(run_shard, ids) for ids in shards]
-                wait(futures, return_when=FIRST_EXCEPTION)
+                while wait(futures, timeout=0.1, return_when=FIRST_EXCEPTION).not_done:
+                    # short waits: an interrupt is seen within 0.1 s on every platform
+                    if any(f.done() and f.exception() is not None for f in futures):
+                        break
                 for f in futures:  # a shard's failure (a UserError in its set-up, ...) is the run's
                     if f.done() and f.exception() is not None:
                         raise f.exception()
