@@ -342,6 +342,8 @@ class BatchSimulator:
         all_running = True
         ids_run = np.arange(n)  # the running members, once some have stopped
         next_stop = last  # the next step at which a running member finishes
+        known = 0  # members with a nonzero status at the last bookkeeping (the others run)
+        commands_t = None if commands is None else np.ascontiguousarray(commands.transpose(1, 0, 2))  # step-major
         compact = cols is not None
         if not compact:
             rec_kept, keep = np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64)
@@ -356,16 +358,16 @@ class BatchSimulator:
             if control and not all_running:
                 active = closed & (status == 0)
             if all_open:
-                cmd[:] = commands[:, i]
+                cmd[:] = commands_t[i]
             elif commands is not None:  # the open-loop members (the controllers write the others)
-                cmd[open_loop] = commands[open_loop, i]
-            batch_step(i, t, control, 0 if (row is None or not control) else row(i // ratio), delayed, qpos, qvel,
+                cmd[open_loop] = commands_t[i, open_loop]
+            nonzero = batch_step(i, t, control, 0 if (row is None or not control) else row(i // ratio), delayed, qpos, qvel,
                        state, hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last,
                        ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl,
                        simc, ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
                        damping, compact, rec_kept, keep)
             if all_running:
-                if i < last and not status.any():
+                if i < last and nonzero == 0:
                     batch.step(stage=_VEL)
                     if i % 100 == 0 and abandon.is_set():
                         raise _Abandoned
@@ -373,12 +375,13 @@ class BatchSimulator:
                         all_running = False
                         self._check_finite(qpos, qvel, status, errors, rows, i, t)
                         ids_run = np.flatnonzero(status == 0)
+                        known = n - ids_run.size
                         if ids_run.size == 0:
                             break
                     continue
                 all_running = False
             # some members have stopped: step the others; the bookkeeping only when one stops
-            if i >= next_stop or status[ids_run].any():
+            if i >= next_stop or nonzero != known:
                 for k in ids_run[status[ids_run] >= kn.BAD_COMMAND]:
                     errors[k] = (f"hydraulics left the physical envelope at t = {t:.3f} s "
                                  f"({kn.status_message(int(status[k]))})")
@@ -388,6 +391,7 @@ class BatchSimulator:
                 status[done] = FINISHED
                 rows[done] = i + 1
                 ids_run = ok[steps[ok] != i]
+                known = n - ids_run.size
                 if ids_run.size == 0:
                     break
                 next_stop = int(steps[ids_run].min())
@@ -398,6 +402,7 @@ class BatchSimulator:
                 self._check_finite(qpos, qvel, status, errors, rows, i, t)
                 if status[ids_run].any():
                     ids_run = ids_run[status[ids_run] == 0]
+                    known = n - ids_run.size
                     if ids_run.size == 0:
                         break
                     next_stop = int(steps[ids_run].min())
