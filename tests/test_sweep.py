@@ -5,7 +5,6 @@ Dask LocalCluster leave the table unchanged."""
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
