@@ -204,7 +204,7 @@ class BatchSimulator:
             rows[k] = i + 1
 
     # -- one group of simulations that share a model layout ---------------------------------
-    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None, mj_threads=1):
+    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None):
         n = len(ids)
         sims = [self.sims[i] for i in ids]
         params = [self.params[i] for i in ids]
@@ -304,7 +304,7 @@ class BatchSimulator:
                     raise UserError(f"commands: expected ({n}, >= {nmax + 1}, 3) valve commands, got {commands.shape}")
         # -- the MuJoCo batch
         base = sims[0].model
-        batch = mujoco.batch.Batch(base, n, mj_threads, persistent=True)
+        batch = mujoco.batch.Batch(base, n, 1, persistent=True)  # one thread per shard (shards)
         models = [s.model for s in sims]
         if any(m is not base for m in models):
             batch.set_models(models)
@@ -331,32 +331,34 @@ class BatchSimulator:
         else:  # a row of every column into a scratch row, the kept columns into the record
             rec = np.empty((nmax + 1, n, len(cols[0])))
             rec_view = np.empty((n, 1, kn.WIDTH))
-            keep = np.asarray(cols[0], dtype=np.int64)
         tables = np.ascontiguousarray(tables.transpose(1, 0, 2))  # (steps, n, 2)
         rows = np.zeros(n, dtype=np.int64)
         use_friction = any(kn.stribeck(p) for p in params)
         any_load, any_closed = bool(has_load.any()), bool(closed.any())
         open_loop = ~closed  # the members driven by the command table
         all_open = commands is not None and not closed.any()
-        last = int(steps.min())  # before this step nobody finishes
-        all_running = True
-        ids_run = np.arange(n)  # the running members, once some have stopped
-        next_stop = last  # the next step at which a running member finishes
-        known = 0  # members with a nonzero status at the last bookkeeping (the others run)
         commands_t = None if commands is None else np.ascontiguousarray(commands.transpose(1, 0, 2))  # step-major
         compact = cols is not None
-        if not compact:
-            rec_kept, keep = np.zeros((1, 1, 1)), np.zeros(0, dtype=np.int64)
-        else:
-            rec_kept = rec
+        rec_kept = rec  # with compact, the kept columns go here from the scratch row rec_view
+        keep = np.asarray(cols[0], dtype=np.int64) if compact else np.zeros(0, dtype=np.int64)
+        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
         batch_step = kn.batch_step
         abandon = self._abandon
-        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
+        running = np.arange(n)  # the members still stepping
+        step_ids = None  # what Batch.step gets: None (all) until a member stops
+        next_stop = int(steps.min())  # the next step at which a running member finishes
+        known = 0  # members with a nonzero status at the last bookkeeping (the others run)
+
+        def stop_bad():  # the members whose status is no longer 0 leave the running set
+            nonlocal running, step_ids, known, next_stop, active
+            running = running[status[running] == 0]
+            step_ids, known, active = running, n - running.size, closed & (status == 0)
+            if running.size:
+                next_stop = int(steps[running].min())
+
         for i in range(nmax + 1):
             t = i * dt
             control = any_closed and i % ratio == 0
-            if control and not all_running:
-                active = closed & (status == 0)
             if all_open:
                 cmd[:] = commands_t[i]
             elif commands is not None:  # the open-loop members (the controllers write the others)
@@ -366,46 +368,29 @@ class BatchSimulator:
                        ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl,
                        simc, ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
                        damping, compact, rec_kept, keep)
-            if all_running:
-                if i < last and nonzero == 0:
-                    batch.step(stage=_VEL)
-                    if i % 100 == 0 and abandon.is_set():
-                        raise _Abandoned
-                    if i % 100 == 0 and not np.isfinite(qpos[:, :3].sum() + qvel[:, :3].sum()):
-                        all_running = False
-                        self._check_finite(qpos, qvel, status, errors, rows, i, t)
-                        ids_run = np.flatnonzero(status == 0)
-                        known = n - ids_run.size
-                        if ids_run.size == 0:
-                            break
-                    continue
-                all_running = False
-            # some members have stopped: step the others; the bookkeeping only when one stops
+            # the bookkeeping only when a member finishes or the kernels stopped one
             if i >= next_stop or nonzero != known:
-                for k in ids_run[status[ids_run] >= kn.BAD_COMMAND]:
+                for k in running[status[running] >= kn.BAD_COMMAND]:
                     errors[k] = (f"hydraulics left the physical envelope at t = {t:.3f} s "
                                  f"({kn.status_message(int(status[k]))})")
                     rows[k] = i
-                ok = ids_run[status[ids_run] == 0]
+                ok = running[status[running] == 0]
                 done = ok[steps[ok] == i]
                 status[done] = FINISHED
                 rows[done] = i + 1
-                ids_run = ok[steps[ok] != i]
-                known = n - ids_run.size
-                if ids_run.size == 0:
+                stop_bad()
+                if running.size == 0:
                     break
-                next_stop = int(steps[ids_run].min())
-            batch.step(ids_run, stage=_VEL)
+            batch.step(step_ids, stage=_VEL)
             if i % 100 == 0:
                 if abandon.is_set():
                     raise _Abandoned
-                self._check_finite(qpos, qvel, status, errors, rows, i, t)
-                if status[ids_run].any():
-                    ids_run = ids_run[status[ids_run] == 0]
-                    known = n - ids_run.size
-                    if ids_run.size == 0:
-                        break
-                    next_stop = int(steps[ids_run].min())
+                if not np.isfinite(qpos[:, :3].sum() + qvel[:, :3].sum()):
+                    self._check_finite(qpos, qvel, status, errors, rows, i, t)
+                    if status[running].any():
+                        stop_bad()
+                        if running.size == 0:
+                            break
         out = []
         for k in range(n):
             m = run_meta(params[k], dt, q0[k], sims[k].valve_sign, controllers[k],
