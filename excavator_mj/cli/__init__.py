@@ -67,17 +67,6 @@ def _on_signal(signum, frame):
     raise KeyboardInterrupt(signum)
 
 
-def _quiet_mujoco() -> None:
-    """MuJoCo warnings go to a callback, not to MUJOCO_LOG.TXT in the user's folder nor stderr:
-    the simulator reads ``MjData.warning`` and reports divergence itself."""
-    try:
-        import mujoco
-
-        mujoco.set_mju_user_warning(lambda msg: None)
-    except Exception:  # noqa: BLE001 - cosmetics only; the run itself reports problems
-        pass
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     os.environ.setdefault("RUST_LOG", "off")  # Rerun's log lines would be extra stderr lines; errors reach us as exceptions
@@ -93,7 +82,6 @@ def main(argv=None) -> int:
     except ValueError:  # main() called from another thread: leave signals alone
         old = None
     try:
-        _quiet_mujoco()
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             # numerical warnings (numpy, scipy's BadCoefficients, ...) never leak as extra lines:
             # divergence, bad fits and hopeless runs are reported by the commands themselves

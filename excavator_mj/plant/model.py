@@ -120,8 +120,22 @@ def check_geometry(m: mujoco.MjModel, params: Params) -> None:
             )
 
 
+def quiet_mujoco_warnings() -> None:
+    """MuJoCo's warnings to a callback that drops them, unless the user installed one: not to
+    MUJOCO_LOG.TXT in the working folder nor to stderr (the simulator reads ``MjData.warning``
+    and reports an unstable run itself). Every model load installs it: the CLI and library use."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_drop_warning)
+
+
+def _drop_warning(msg) -> None:
+    return None
+
+
 def load_model(params: Params | None = None, path: str | Path | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
-    """Compile the scene with ``params`` applied and return it with its indices."""
+    """Compile the scene with ``params`` applied and return it with its indices (and MuJoCo's
+    warnings quiet: :func:`quiet_mujoco_warnings`)."""
+    quiet_mujoco_warnings()
     params = params or default_params()
     spec = build_spec(params, path)
     try:

@@ -130,29 +130,10 @@ def _call(source, fn, n, *args):
         raise _CallbackError(source, exc) from exc
 
 
-def quiet_mujoco_warnings() -> None:
-    """MuJoCo's warnings to a callback that drops them, unless the user installed one: not to
-    MUJOCO_LOG.TXT in the working folder nor to stderr (the simulator reads ``MjData.warning``
-    and reports an unstable run itself). Called by every ``Simulator``: library use too."""
-    global _QUIET
-    if not _QUIET:
-        if mujoco.get_mju_user_warning() is None:
-            mujoco.set_mju_user_warning(_drop_warning)
-        _QUIET = True
-
-
-def _drop_warning(msg) -> None:
-    return None
-
-
-_QUIET = False
-
-
 class Simulator:
     """The excavator plant: ``run()`` one scenario and get a ``Record`` back."""
 
     def __init__(self, params: Params | None = None, model_path=None):
-        quiet_mujoco_warnings()
         self.params = params or default_params()
         self.model, self.info = load_model(self.params, model_path)
         # an unstable step must stop the run, not be hidden by MuJoCo's reset to qpos0
