@@ -254,13 +254,16 @@ class _Steps:
         return self.a1 if k1 <= k < k2 else (self.a2 if k2 <= k < k3 else 0.0)
 
     def __call__(self, t: float):
-        v = self.level(int(math.floor(t / self.dt + 1e-9)))
+        self._out[self.index] = self._valve(self.level(int(math.floor(t / self.dt + 1e-9))))
+        return self._out
+
+    def _valve(self, v: float) -> float:
+        """What the valve gets for level ``v``: ``v``, or deadband-compensated with an overlap."""
         if self.overlap > 0.0:
             from ..plant.kernel import deadband_inverse
 
-            v = float(deadband_inverse(v, self.overlap))
-        self._out[self.index] = v
-        return self._out
+            return float(deadband_inverse(v, self.overlap))
+        return v
 
     def table(self, steps: int, step_dt: float) -> np.ndarray:
         """(steps + 1, 3) commands at t = i * step_dt, i = 0..steps: ``self(t)`` for every
@@ -268,11 +271,7 @@ class _Steps:
         t = np.arange(steps + 1) * step_dt
         k = np.floor(t / self.dt + 1e-9)
         k1, k2, k3 = self.k
-        levels = [0.0, self.a1, self.a2]
-        if self.overlap > 0.0:
-            from ..plant.kernel import deadband_inverse
-
-            levels = [float(deadband_inverse(v, self.overlap)) for v in levels]
+        levels = [self._valve(v) for v in (0.0, self.a1, self.a2)]
         out = np.zeros((steps + 1, 3))
         out[:, self.index] = np.where((k >= k1) & (k < k2), levels[1], np.where((k >= k2) & (k < k3), levels[2], levels[0]))
         return out
