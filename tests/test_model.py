@@ -146,3 +146,29 @@ def test_payload_adds_its_mass_at_the_bucket():
     m0, _ = load_model(P)
     m1, _ = load_model(P.with_overrides({"plant.payload_kg": 400.0}))
     assert m1.body_subtreemass[m1.body("bucket").id] == pytest.approx(m0.body_subtreemass[m0.body("bucket").id] + 400.0)
+
+
+def test_mujoco_profiler_is_off_after_a_model_load_and_a_users_timer_is_kept():
+    """The bindings' built-in timer (mjcb_time) costs a quarter of this model's mj_step; the
+    package turns it off when it loads its model (model.mujoco_profiler_off): MuJoCo then keeps
+    no timer durations. A timer the user installed with mujoco.set_mjcb_time stays."""
+    import subprocess
+    import sys
+
+    code = (
+        "import mujoco\n"
+        "from excavator_mj.plant.model import load_model, mujoco_profiler_off\n"
+        "m, _ = load_model()\n"
+        "d = mujoco.MjData(m)\n"
+        "mujoco.mj_step(m, d, 10)\n"
+        "assert d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration == 0, 'profiler still on'\n"
+        "calls = []\n"
+        "mujoco.set_mjcb_time(lambda: calls.append(1) or float(len(calls)))\n"
+        "assert not mujoco_profiler_off()\n"
+        "load_model()\n"
+        "mujoco.mj_step(m, d, 3)\n"
+        "assert d.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0 and calls, 'user timer lost'\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

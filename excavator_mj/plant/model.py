@@ -8,6 +8,7 @@ physics. Link lengths and pins are the model's geometry: change them in the XML.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -132,10 +133,46 @@ def _drop_warning(msg) -> None:
     return None
 
 
+def mujoco_profiler_off() -> bool:
+    """Turn off MuJoCo's built-in profiler (the ``mjData.timer`` statistics) unless the user
+    installed a timer of their own; returns whether it is off.
+
+    The Python bindings install a native ``mjcb_time`` when they load, so every ``mj_step``
+    and ``Batch.step`` reads the clock twice per pipeline stage. On this 3-DOF model that is a
+    quarter of the step (2.7 -> 2.05 us per ``mj_step``; docs/performance.md). The timers are
+    diagnostics only: the physics and every record are the same bit for bit
+    (tests/test_model.py). A timer installed with ``mujoco.set_mjcb_time`` is kept; without the
+    library at hand (an unusual build) the profiler stays on."""
+    if mujoco.get_mjcb_time() is not None:  # the user's own timer
+        return False
+    slot = _mjcb_time_slot()
+    if slot is None:
+        return False
+    slot.value = None
+    return True
+
+
+@functools.lru_cache(maxsize=1)
+def _mjcb_time_slot():
+    """``mjcb_time`` (the C global of the MuJoCo library the bindings load) as a ctypes pointer,
+    or None when the library cannot be found."""
+    import ctypes
+
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for lib in sorted(folder.glob(pattern)):
+            try:
+                return ctypes.c_void_p.in_dll(ctypes.CDLL(str(lib)), "mjcb_time")
+            except (OSError, ValueError):
+                continue
+    return None
+
+
 def load_model(params: Params | None = None, path: str | Path | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
     """Compile the scene with ``params`` applied and return it with its indices (and MuJoCo's
-    warnings quiet: :func:`quiet_mujoco_warnings`)."""
+    warnings quiet: :func:`quiet_mujoco_warnings`, its profiler off: :func:`mujoco_profiler_off`)."""
     quiet_mujoco_warnings()
+    mujoco_profiler_off()
     params = params or default_params()
     spec = build_spec(params, path)
     try:
