@@ -221,3 +221,43 @@ def test_an_interrupted_batch_stops_its_threads_promptly():
         batch.run(20.0, commands=cmds)  # 16 x 40000 steps: about 20 s of CPU uninterrupted
     assert time.perf_counter() - t0 < 5.0
     assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone
+
+
+def test_record_blocks_are_reused_only_when_no_record_holds_them():
+    """The batch's record memory comes from a pool (batch.RecordBlocks): a run's records are
+    views of its block, so a block serves a later run only once every record of it is gone;
+    records kept across later runs keep their values."""
+    pool = batch_module.RecordBlocks(limit=1 << 24)
+    a = pool.take((2, 100, 5))
+    a[:] = 1.0
+    b = pool.take((2, 100, 5))  # a is in use: another block
+    assert not np.shares_memory(a, b)
+    address = a.ctypes.data
+    del a
+    c = pool.take((3, 50, 4))  # smaller: a's free block again
+    assert c.ctypes.data == address
+    big = pool.take((1 << 22,))  # beyond the limit: not pooled
+    assert big.size == 1 << 22
+    del b, c, big
+    assert pool.release() == 2 * 1000 * 8
+
+    cases = _cases(4, seed=3)
+    b = BatchSimulator([_parts(*c)[0].params for c in cases], nthread=1)
+
+    def run(duration):
+        fresh = [_parts(*c) for c in cases]
+        return b.run(duration, q0=[f[1].theta[0] for f in fresh], controllers=[f[2] for f in fresh],
+                     loads=[f[3] for f in fresh])
+
+    first = run(0.3)
+    kept = {name: first[0].record[name].copy() for name in first[0].record}
+    second = run(0.2)  # first's block is in use: a new one
+    for name in kept:
+        assert np.array_equal(first[0].record[name], kept[name], equal_nan=True), name
+        assert not np.shares_memory(first[0].record[name], second[0].record[name])
+    blocks = {r.record["t"].base.ctypes.data for r in first}  # the start of each shard's block
+    del first, kept
+    third = run(0.2)  # first's blocks (free now) serve it
+    assert {r.record["t"].base.ctypes.data for r in third} == blocks
+    for name in third[0].record:
+        assert np.array_equal(third[0].record[name], second[0].record[name], equal_nan=True), name

@@ -23,6 +23,7 @@ import copy
 import json
 import math
 import os
+import sys
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -36,7 +37,7 @@ from ..errors import UserError
 from . import kernel as kn
 from .hydraulics import HydraulicCylinders
 from .params import Params, default_params
-from .record import Record
+from .record import COLUMNS, Record
 from .sim import Sensors, Simulator, check_step_count, run_meta
 
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
@@ -324,12 +325,13 @@ class BatchSimulator:
         ref = np.full((n, 3), math.nan)
         dhat = np.full((n, 3), math.nan)
         damping = np.array([[p.plant.viscous_friction] * 3 for p in params])
-        # step-major record: one step of every simulation is one contiguous block
+        # the record: one block (n, steps, columns) from the pool, each member's rows contiguous
+        # (its Record's fields are views of them)
         if cols is None:
-            rec = np.empty((nmax + 1, n, kn.WIDTH))
-            rec_view = rec.transpose(1, 0, 2)  # (n, steps, WIDTH) for the kernel
+            rec = RECORD_BLOCKS.take((n, nmax + 1, kn.WIDTH))
+            rec_view = rec
         else:  # a row of every column into a scratch row, the kept columns into the record
-            rec = np.empty((nmax + 1, n, len(cols[0])))
+            rec = RECORD_BLOCKS.take((n, nmax + 1, len(cols[0])))
             rec_view = np.empty((n, 1, kn.WIDTH))
         tables = np.ascontiguousarray(tables.transpose(1, 0, 2))  # (steps, n, 2)
         rows = np.zeros(n, dtype=np.int64)
@@ -395,12 +397,66 @@ class BatchSimulator:
         for k in range(n):
             m = run_meta(params[k], dt, q0[k], sims[k].valve_sign, controllers[k],
                          {"batch_index": int(ids[k]), **(metas[k] or {})})
-            record = Record.from_rows(rec[: rows[k], k], m) if cols is None else \
-                Record.from_columns(rec[: rows[k], k], cols[1], m)
+            record = Record.from_block(rec[k, : rows[k]], COLUMNS if cols is None else cols[1], m)
             if errors[k]:
                 record.meta["status"] = errors[k]
             out.append(BatchResult(record, errors[k]))
         return out
+
+
+class RecordBlocks:
+    """The batch records' memory, reused from run to run: a block whose records are all gone
+    (nothing references it but this pool) serves the next run of its size or smaller.
+
+    Fresh memory is expensive at first touch (a page fault and zeroing per page: 7.7 us per
+    4 kB here, about 2 ns per byte), and the studies of ``reproduce`` write about 2 GB of
+    record columns; a reused block is touched once per process. The pool keeps at most
+    ``limit`` bytes of blocks that no record uses; :meth:`release` drops them."""
+
+    def __init__(self, limit: int = 1 << 30):
+        self.limit = int(limit)
+        self._blocks: list[np.ndarray] = []
+        self._baseline = 0  # a block's reference count when only the pool holds it
+        self._lock = threading.Lock()
+
+    def _free(self) -> list[int]:
+        return [k for k in range(len(self._blocks)) if sys.getrefcount(self._blocks[k]) <= self._baseline]
+
+    def take(self, shape) -> np.ndarray:
+        """An uninitialised float64 array of ``shape``: a view of a free block or of a new one."""
+        need = math.prod(shape)
+        with self._lock:
+            free = self._free()
+            fits = [k for k in free if self._blocks[k].size >= need]
+            if fits:
+                k = min(fits, key=lambda k: self._blocks[k].size)
+                return self._blocks[k][:need].reshape(shape)
+            # none fits: drop free blocks (the smallest first) to stay within the limit
+            spare = sum(self._blocks[k].nbytes for k in free)
+            drop = set()
+            for k in sorted(free, key=lambda k: self._blocks[k].size):
+                if spare + need * 8 <= self.limit:
+                    break
+                spare -= self._blocks[k].nbytes
+                drop.add(k)
+            self._blocks = [b for k, b in enumerate(self._blocks) if k not in drop]
+            if need * 8 > self.limit:
+                return np.empty(shape)
+            self._blocks.append(np.empty(need))
+            self._baseline = sys.getrefcount(self._blocks[-1])  # held by the pool alone
+            return self._blocks[-1].reshape(shape)
+
+    def release(self) -> int:
+        """Drop the blocks that no record uses; returns the bytes released."""
+        with self._lock:
+            free = set(self._free())
+            nbytes = sum(self._blocks[k].nbytes for k in free)
+            self._blocks = [b for k, b in enumerate(self._blocks) if k not in free]
+            return nbytes
+
+
+#: the pool of every BatchSimulator's record blocks
+RECORD_BLOCKS = RecordBlocks()
 
 
 def record_columns(fields) -> tuple[list[int], list[tuple[str, int]]]:

@@ -944,12 +944,13 @@ def controller_outputs(active, out, z, iq, cmd, ref, dhat):
 @numba.njit(**_JIT)
 def gather_columns(row, rec, i, keep, status):
     """Step ``i``'s kept columns ``keep`` of every running simulation's scratch row
-    ``row`` (N, 1, WIDTH) into the record ``rec`` (steps, N, len(keep))."""
+    ``row`` (N, 1, WIDTH) into the record ``rec`` (N, steps, len(keep))."""
     for s in range(row.shape[0]):
         if status[s] != 0:
             continue
+        r = rec[s, i]
         for c in range(keep.shape[0]):
-            rec[i, s, c] = row[s, 0, keep[c]]
+            r[c] = row[s, 0, keep[c]]
     return 0
 
 

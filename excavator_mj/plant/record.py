@@ -63,6 +63,17 @@ class Record(dict):
             col += n
         return cls(arrays, meta)
 
+    @classmethod
+    def from_block(cls, table, layout, meta=None) -> "Record":
+        """Like :meth:`from_columns`, without copies: every field is a view of ``table`` (a
+        batch member's rows of the batch's record block), which stays alive while any field
+        does."""
+        arrays, col = {}, 0
+        for name, n in layout:
+            arrays[name] = table[:, col] if n == 1 else table[:, col : col + n]
+            col += n
+        return cls(arrays, meta)
+
     @property
     def n_samples(self) -> int:
         return len(self["t"]) if "t" in self else 0
