@@ -223,7 +223,7 @@ def test_an_interrupted_batch_stops_its_threads_promptly():
     assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone
 
 
-def test_record_blocks_are_reused_only_when_no_record_holds_them():
+def test_record_blocks_are_reused_only_when_no_record_holds_them(monkeypatch):
     """The batch's record memory comes from a pool (batch.RecordBlocks): a run's records are
     views of its block, so a block serves a later run only once every record of it is gone;
     records kept across later runs keep their values."""
@@ -241,6 +241,7 @@ def test_record_blocks_are_reused_only_when_no_record_holds_them():
     del b, c, big
     assert pool.release() == 2 * 1000 * 8
 
+    monkeypatch.setattr(batch_module, "RECORD_BLOCKS", batch_module.RecordBlocks())  # none from other tests
     cases = _cases(4, seed=3)
     b = BatchSimulator([_parts(*c)[0].params for c in cases], nthread=1)
 
