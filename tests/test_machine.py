@@ -556,3 +556,18 @@ def test_abuse_random_valve_sequences_on_the_machine_stay_physical(segments, pay
     assert 0.0 <= rec["q_pump"].min() and rec["q_pump"].max() <= sp.max_flow * (1 + 1e-9)
     assert _meter_in(rec, _opening(rec, params, sim.valve_sign)).min() >= 0.0
     assert all(w.number == 0 for w in sim.data.warning)
+
+
+@pytest.mark.parametrize("preset", ["paper", "machine"])
+def test_params_to_dict_is_dataclasses_asdict(preset):
+    """Every record's meta carries Params.to_dict (written out for speed): the same dict as
+    dataclasses.asdict, keys in order and value types included, tables too."""
+    import dataclasses
+
+    p = load_params(preset, {"boom.metering_spool": [0.0, 0.5, 1.0], "boom.metering_area": [0.0, 0.4, 1.0]}) \
+        if preset == "machine" else load_params(preset)
+    want = {f.name: dataclasses.asdict(getattr(p, f.name)) for f in dataclasses.fields(p)}
+    got = p.to_dict()
+    assert got == want
+    assert [list(v) for v in got.values()] == [list(v) for v in want.values()]
+    assert all(type(got[s][k]) is type(want[s][k]) for s in want for k in want[s])
