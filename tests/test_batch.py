@@ -223,6 +223,26 @@ def test_an_interrupted_batch_stops_its_threads_promptly():
     assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone
 
 
+def test_an_interrupted_run_of_many_chunks_stops_its_workers_promptly():
+    """Ctrl-C while chunks run on worker threads (run_tasks, more cases than a chunk): the
+    running chunks stop within 100 steps, the queued ones never start, no worker is left."""
+    import _thread
+    import threading
+    import time
+
+    from excavator_mj.task.batch_runner import run_tasks
+
+    scn = load_scenario(None, {"trajectory.duration": 20.0})
+    cases = [(scn, "p+ff", "paper.toml")] * 16  # 8 chunks of 2 on 2 workers: about 30 s of CPU
+    timer = threading.Timer(1.0, _thread.interrupt_main)
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks(cases, chunk=2, nthread=2, keep_records=False)
+    assert time.perf_counter() - t0 < 6.0
+    assert not [t for t in threading.enumerate() if t.name.startswith("chunk")]
+
+
 def test_record_blocks_are_reused_only_when_no_record_holds_them(monkeypatch):
     """The batch's record memory comes from a pool (batch.RecordBlocks): a run's records are
     views of its block, so a block serves a later run only once every record of it is gone;

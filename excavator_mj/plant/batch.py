@@ -43,6 +43,10 @@ from .sim import Sensors, Simulator, check_step_count, run_meta
 _VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 FINISHED = 1  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
+MAX_SHARD = 48  # most simulations per shard (BatchSimulator.shards: more do not stay in a core's cache)
+
+
+_SETUP_LOCK = threading.Lock()  # every batch's set-up, one at a time (BatchSimulator._run_group)
 
 
 class _Abandoned(Exception):
@@ -107,7 +111,7 @@ class BatchSimulator:
         return list(groups.values())
 
     def run(self, duration, *, q0=None, controllers=None, commands=None, loads=None,
-            meta=None, fields=None) -> list[BatchResult]:
+            meta=None, fields=None, abandon: threading.Event | None = None) -> list[BatchResult]:
         """Simulate every plant from rest at its ``q0`` for its ``duration`` [s].
 
         ``duration``: a number or one per simulation. ``q0``: (N, 3) start angles [rad]
@@ -119,7 +123,8 @@ class BatchSimulator:
         (e.g. ``HarmonicLoad``). ``meta``: one dict per simulation, added to its record.
         ``fields``: the record fields to keep (names of ``record.FIELDS``; None: all). A short
         list (the task metrics need ``runner.METRIC_FIELDS``) keeps a smaller record: the same
-        values, a third of the memory and of its cost per step.
+        values, a third of the memory and of its cost per step. ``abandon``: an event another
+        thread may set to end the run early (within 100 steps; the run then raises).
         Returns one :class:`BatchResult` per simulation, in order."""
         n = self.n
         durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
@@ -145,12 +150,13 @@ class BatchSimulator:
                                         None if commands is None else commands[ids], [loads[i] for i in ids],
                                         [metas[i] for i in ids], cols)
 
-        self._setup_lock = threading.Lock()
-        self._abandon = threading.Event()  # the caller is gone (Ctrl-C, an error): shards stop soon
-        if len(shards) == 1:
-            done = [run_shard(shards[0])]
+        # the caller is gone (Ctrl-C, an error): shards stop soon
+        self._abandon = abandon if abandon is not None else threading.Event()
+        workers = min(self.nthread or os.cpu_count() or 1, len(shards))
+        if workers <= 1:  # one thread: the shards one after the other, in the caller's thread
+            done = [run_shard(ids) for ids in shards]
         else:
-            pool = ThreadPoolExecutor(max_workers=len(shards))
+            pool = ThreadPoolExecutor(max_workers=workers)
             try:
                 futures = [pool.submit(run_shard, ids) for ids in shards]
                 while wait(futures, timeout=0.1, return_when=FIRST_EXCEPTION).not_done:
@@ -172,26 +178,32 @@ class BatchSimulator:
         return results
 
     def shards(self, steps=None) -> list[list[int]]:
-        """The simulations of each thread: every model-layout group split into up to
-        ``nthread`` (0: the CPU count) contiguous shards of at least ``MIN_SHARD`` runs, each
-        stepped by its own thread on its own single-threaded ``mujoco.batch.Batch``, the
-        hydraulics, controllers and record included: the whole loop runs in parallel, not only
-        MuJoCo's part (the kernels release the GIL). With ``steps`` (each simulation's step
-        count) the shards get equal shares of steps (longest first, each to the least loaded
-        shard), else equal counts. Records do not depend on the sharding."""
+        """The simulations of each single-threaded ``mujoco.batch.Batch``: every model-layout
+        group split over up to ``nthread`` (0: the CPU count) threads, at least ``MIN_SHARD``
+        runs per thread, and into shards of at most ``MAX_SHARD`` runs, a multiple of the
+        thread count of them; the threads take the shards in turn, each stepping one shard's
+        whole loop (hydraulics, controllers and record included: the kernels release the GIL).
+        Small shards keep a shard's plants in the core's cache: a thread steps 2 x 50 plants
+        one shard after the other faster than 100 at once. With ``steps`` (each simulation's
+        step count) the shards get equal shares of steps (longest first, each to the least
+        loaded shard), else equal counts; the most loaded come first. Records do not depend on
+        the sharding."""
         workers = self.nthread or os.cpu_count() or 1
         out = []
         for group in self._groups:
             k = max(1, min(workers, len(group) // MIN_SHARD))
-            if steps is None or k == 1:
-                out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), k)]
+            count = k * math.ceil(len(group) / (k * MAX_SHARD))
+            if steps is None:
+                out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), count)]
                 continue
-            parts, load = [[] for _ in range(k)], [0] * k
+            parts, load = [[] for _ in range(count)], [0] * count
             for i in sorted(group, key=lambda i: (-int(steps[i]), i)):
                 j = load.index(min(load))
                 parts[j].append(int(i))
                 load[j] += int(steps[i])
-            out += [sorted(p) for p in parts]
+            out += [sorted(p) for p in parts if p]
+        if steps is not None:
+            out.sort(key=lambda p: -sum(int(steps[i]) for i in p))
         return out
 
     @staticmethod
@@ -212,8 +224,9 @@ class BatchSimulator:
         dt = self.dt
         nmax = int(steps.max())
         # the set-up reads and writes the shared Simulators (holding forces, poses) and the
-        # shared controllers: one shard at a time; the stepping below runs in parallel
-        with self._setup_lock:
+        # shared controllers (also those of other batches running in other threads): one shard
+        # at a time; the stepping below runs in parallel
+        with _SETUP_LOCK:
             # -- start state: holding pressures at q0 against gravity and the load at t = 0
             tables = np.zeros((n, nmax + 1, 2))
             has_load = np.zeros(n, dtype=bool)

@@ -9,8 +9,15 @@ each with the task metrics of ``excavator_mj.task.runner.metrics``.
 from __future__ import annotations
 
 import json
+import math
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Sequence
+
+import numpy as np
 
 from .. import JOINTS
 from ..plant.batch import BatchSimulator
@@ -24,46 +31,111 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
               keep_records: bool = True, progress=None) -> list[TaskRun]:
     """Run every ``(scenario, kind, design)`` case (kind/design None: the scenario's) on the
     batch engine, ``chunk`` simulations at a time (memory: about 350 bytes per step and
-    simulation). ``progress(done, total)`` is called after each chunk. With ``keep_records``
-    false the records are dropped once measured (a sweep keeps only the metrics)."""
+    simulation). ``progress(done, total)`` is called after each chunk, in order. With
+    ``keep_records`` false the records are dropped once measured (a sweep keeps only the metrics).
+
+    More cases than one chunk: the chunks go to ``nthread`` (0: the CPU count) worker threads,
+    a whole chunk per thread on a single-threaded batch, each worker building its batch and
+    measuring its runs while the others step theirs (the stepping leaves the GIL free); the
+    cases are split into equal chunks, a multiple of the thread count of them, so no thread
+    runs alone at the end. One chunk: its simulations are shared out over the threads instead
+    (``BatchSimulator.shards``). The results do not depend on the split (tests/test_batch.py)."""
     cases = [(scn, kind or scn["controller"]["kind"],
               design or scn["controller"].get("design") or default_design(kind or scn["controller"]["kind"]))
              for scn, kind, design in cases]
-    designs, refs, ctls = {}, {}, {}
+    workers = nthread or os.cpu_count() or 1
+    parts = _split(len(cases), chunk, workers)
+    shared = _SharedParts()
     out: list[TaskRun] = []
-    for start in range(0, len(cases), max(1, int(chunk))):
-        part = cases[start : start + chunk]
-        params = [scenario_params(scn) for scn, _, _ in part]
-        batch = BatchSimulator(params, nthread=nthread)
-        items = []
-        for k, (scn, kind, design) in enumerate(part):
-            if design not in designs:
-                designs[design] = load_design(design)
-            des = designs[design]
-            sim = batch.sims[k]
+    if len(parts) == 1 or workers == 1:
+        for lo, hi in parts:
+            out += _run_chunk(cases[lo:hi], shared, nthread, keep_records)
+            if progress is not None:
+                progress(len(out), len(cases))
+        return out
+    abandon = threading.Event()
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="chunk")
+    futures = []
+    try:
+        futures += [pool.submit(_run_chunk, cases[lo:hi], shared, 1, keep_records, abandon) for lo, hi in parts]
+        for f in futures:
+            while True:  # short waits: an interrupt is seen within 0.1 s on every platform
+                try:
+                    runs = f.result(timeout=0.1)
+                    break
+                except FutureTimeout:
+                    continue
+            out += runs
+            if progress is not None:
+                progress(len(out), len(cases))
+    except BaseException:
+        abandon.set()  # the running chunks end within 100 steps, the queued ones do not start
+        for f in futures:
+            f.cancel()
+        raise
+    finally:
+        pool.shutdown(wait=True)
+    return out
+
+
+def _split(n: int, chunk: int, workers: int) -> list[tuple[int, int]]:
+    """[lo, hi) of each chunk: one chunk when ``n <= chunk``, else equal chunks of at most
+    ``chunk`` cases, a multiple of ``workers`` of them."""
+    chunk = max(1, int(chunk))
+    if n <= chunk or workers <= 1:
+        return [(lo, min(lo + chunk, n)) for lo in range(0, n, chunk)]
+    k = workers * math.ceil(n / (workers * chunk))
+    edges = np.linspace(0, n, k + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+class _SharedParts:
+    """The designs, references and controllers of the cases, built once and shared by every
+    chunk (the batch reads a controller's matrices only), whichever thread asks first."""
+
+    def __init__(self):
+        self.designs, self.refs, self.ctls = {}, {}, {}
+        self._lock = threading.Lock()
+
+    def get(self, scn, kind, design, params, sim):
+        with self._lock:
+            if design not in self.designs:
+                self.designs[design] = load_design(design)
+            des = self.designs[design]
             # the reference depends on the kinematics only (link lengths, joint ranges), not on
             # payload or hydraulics: one per trajectory and geometry, and so one controller
-            rkey = json.dumps([scn["trajectory"], des.period, [params[k].joint(j).length for j in JOINTS],
+            rkey = json.dumps([scn["trajectory"], des.period, [params.joint(j).length for j in JOINTS],
                                sim.info.joint_range.tolist()], sort_keys=True, default=str)
-            if rkey not in refs:
-                refs[rkey] = build_reference(scn, sim, des.period)
-            ref = refs[rkey]
+            if rkey not in self.refs:
+                self.refs[rkey] = build_reference(scn, sim, des.period)
+            ref = self.refs[rkey]
             ckey = (kind, design, rkey)
-            if ckey not in ctls:  # the batch reads its matrices only: one object serves every run
-                ctls[ckey] = make_controller(kind, des, reference=ref, period=des.period)
-            items.append((ref, ctls[ckey], build_load(scn, ref, sim.dt)))
-        t0 = time.perf_counter()
-        metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": f"{kind} ({design})",
-                  "design": design, "reference": it[0].description} for (scn, kind, design), it in zip(part, items)]
-        results = batch.run([it[0].duration for it in items], q0=[it[0].theta[0] for it in items],
-                            controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas,
-                            fields=None if keep_records else METRIC_FIELDS)
-        wall = (time.perf_counter() - t0) / len(part)
-        for (scn, kind, design), it, res, meta in zip(part, items, results, metas):
-            m = metrics(res.record, it[0], kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
-            if res.error:
-                m["error"] = res.error
-            out.append(TaskRun(meta["label"], kind, design, res.record if keep_records else None, it[0], m, res.error))
-        if progress is not None:
-            progress(len(out), len(cases))
+            if ckey not in self.ctls:
+                self.ctls[ckey] = make_controller(kind, des, reference=ref, period=des.period)
+            return ref, self.ctls[ckey]
+
+
+def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, abandon=None) -> list[TaskRun]:
+    """One chunk of cases on one batch: build it, run it, measure every run."""
+    if abandon is not None and abandon.is_set():
+        return []
+    params = [scenario_params(scn) for scn, _, _ in part]
+    batch = BatchSimulator(params, nthread=nthread)
+    items = []
+    for k, (scn, kind, design) in enumerate(part):
+        ref, ctl = shared.get(scn, kind, design, params[k], batch.sims[k])
+        items.append((ref, ctl, build_load(scn, ref, batch.sims[k].dt)))
+    t0 = time.perf_counter()
+    metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": f"{kind} ({design})",
+              "design": design, "reference": it[0].description} for (scn, kind, design), it in zip(part, items)]
+    results = batch.run([it[0].duration for it in items], q0=[it[0].theta[0] for it in items],
+                        controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas,
+                        fields=None if keep_records else METRIC_FIELDS, abandon=abandon)
+    wall = (time.perf_counter() - t0) / len(part)
+    out = []
+    for (scn, kind, design), it, res, meta in zip(part, items, results, metas):
+        m = metrics(res.record, it[0], kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
+        if res.error:
+            m["error"] = res.error
+        out.append(TaskRun(meta["label"], kind, design, res.record if keep_records else None, it[0], m, res.error))
     return out

@@ -72,7 +72,7 @@ def _stats(v) -> dict:
 
 
 def robustness(scn: dict, n: int = 200, *, controllers=ROBUSTNESS_CONTROLLERS, seed: int = ROBUSTNESS_SEED,
-               nthread: int = 0, chunk: int = 100, progress=None) -> dict:
+               nthread: int = 0, chunk: int = 50, progress=None) -> dict:
     """Per controller label ``"kind (design)"``: the draws' max tip errors [m] (a diverged run
     counts as inf) and their ``{n, p50, p95, max, diverged}``."""
     values = robustness_draws(scn, n, seed)
@@ -88,7 +88,7 @@ def robustness(scn: dict, n: int = 200, *, controllers=ROBUSTNESS_CONTROLLERS, s
 
 
 def paper_conditions(scn: dict, *, frequencies=PAPER_FREQUENCIES, amplitudes=PAPER_AMPLITUDES,
-                     controllers=PAPER_CONTROLLERS, nthread: int = 0, chunk: int = 96, progress=None) -> dict:
+                     controllers=PAPER_CONTROLLERS, nthread: int = 0, chunk: int = 48, progress=None) -> dict:
     """Max tip error [m] on the grid amplitude x frequency (rows: amplitudes) per controller,
     and |1 - J(jω)| of the paper-weight H∞ DOB per joint at the same frequencies."""
     from ..synthesis.design import load_design
