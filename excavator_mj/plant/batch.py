@@ -1,20 +1,22 @@
 """The batch engine: N excavator plants stepped together (issue 10).
 
-MuJoCo's ``mujoco.batch.Batch`` (persistent, its own threads) carries the multibody part; the
-hydraulics, the controllers, the tip loads and the record are the compiled kernels of
-``excavator_mj.plant.kernel`` (hydraulics, controllers' ``linear_step``) run over
-all N simulations in one call per step: the same code the single-run ``Simulator`` runs with
-N = 1, so a batch member reproduces its single run (``tests/test_batch.py``).
+Every simulation has its own ``MjData``; the compiled loop ``batch_loop.run_steps`` steps a
+shard of them a block of steps per call: MuJoCo's ``mj_step1`` / ``mj_step2`` of each plant
+around one call of ``kernel.batch_step``, whose kernels (sensors, controllers' ``linear_step``,
+hydraulics, seal friction, tip load, record row) run over all N simulations: the same code the
+single-run ``Simulator`` runs with N = 1, so a batch member reproduces its single run bit for
+bit (``tests/test_batch.py``). The shards run on threads, each its whole loop without the GIL
+(docs/sweep.md: why this loop and not ``mujoco.batch.Batch``).
 
 Each simulation has its own parameters (``Params``: payload, oil, supply, valves, lags,
 friction, ...), start pose, controller (kind and design, any mix) or open-loop command table,
 tip load and duration. A simulation that leaves the physical envelope stops alone: its
 record keeps what it recorded, its ``error`` says when and why, the others run on.
 
-Step order per ``dt``, as in ``Simulator.run``: the position/velocity stages are current at
-the state (``Batch.step(stage=mjSTAGE_VEL)`` leaves them so); sensors (``kernel.sensors_step``,
-each simulation's own delay, encoder and seeded noise: the same numbers as its single run) and
-controllers (every ``period``), hydraulics and tip force; record row; ``Batch.step``.
+Step order per ``dt``, as in ``Simulator.run``: ``mj_step1`` (position/velocity stages at the
+state); sensors (``kernel.sensors_step``, each simulation's own delay, encoder and seeded
+noise: the same numbers as its single run) and controllers (every ``period``), hydraulics and
+tip force; record row; ``mj_step2``.
 """
 
 from __future__ import annotations
@@ -30,19 +32,19 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import mujoco
-import mujoco.batch
 import numpy as np
 
 from ..errors import UserError
+from . import batch_loop as bl
 from . import kernel as kn
 from .hydraulics import HydraulicCylinders
 from .params import Params, default_params
 from .record import COLUMNS, Record
-from .sim import Sensors, Simulator, check_step_count, run_meta
+from .sim import NOISE_CHUNK, Sensors, Simulator, check_step_count, run_meta
 
-_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
-FINISHED = 1  # status of a simulation that reached its duration
+FINISHED = bl.FINISHED  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
+STEP_BLOCK = 1000  # steps per call of the compiled loop (an abandoned run ends within one)
 MAX_SHARD = 48  # most simulations per shard (BatchSimulator.shards: more do not stay in a core's cache)
 
 
@@ -178,7 +180,7 @@ class BatchSimulator:
         return results
 
     def shards(self, steps=None) -> list[list[int]]:
-        """The simulations of each single-threaded ``mujoco.batch.Batch``: every model-layout
+        """The simulations of each shard (one compiled loop, batch_loop.run_steps): every model-layout
         group split over up to ``nthread`` (0: the CPU count) threads, at least ``MIN_SHARD``
         runs per thread, and into shards of at most ``MAX_SHARD`` runs, a multiple of the
         thread count of them; the threads take the shards in turn, each stepping one shard's
@@ -205,16 +207,6 @@ class BatchSimulator:
         if steps is not None:
             out.sort(key=lambda p: -sum(int(steps[i]) for i in p))
         return out
-
-    @staticmethod
-    def _check_finite(qpos, qvel, status, errors, rows, i, t):
-        """Stop the running members whose state is not finite after step ``i`` (their record
-        keeps rows 0..i)."""
-        bad = (status == 0) & ~np.all(np.isfinite(qpos[:, :3]) & np.isfinite(qvel[:, :3]), axis=1)
-        for k in np.flatnonzero(bad):
-            status[k] = kn.UNSTABLE
-            errors[k] = f"MuJoCo reported an unstable state at t = {t:.3f} s"
-            rows[k] = i + 1
 
     # -- one group of simulations that share a model layout ---------------------------------
     def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None):
@@ -316,24 +308,21 @@ class BatchSimulator:
                 commands = np.asarray(commands, dtype=float)
                 if commands.ndim != 3 or commands.shape[0] != n or commands.shape[1] < nmax + 1 or commands.shape[2] != 3:
                     raise UserError(f"commands: expected ({n}, >= {nmax + 1}, 3) valve commands, got {commands.shape}")
-        # -- the MuJoCo batch
-        base = sims[0].model
-        batch = mujoco.batch.Batch(base, n, 1, persistent=True)  # one thread per shard (shards)
-        models = [s.model for s in sims]
-        if any(m is not base for m in models):
-            batch.set_models(models)
-        batch.reset(stage=int(mujoco.mjtStage.mjSTAGE_NONE))
-        qpos, qvel = batch.bind("qpos"), batch.bind("qvel")
-        qpos[:, :3] = q0
-        qvel[:] = 0.0
-        batch.forward(stage=_VEL)
-        ctrl, xfrc_all = batch.bind("ctrl"), batch.bind("xfrc_applied")
-        ten_len, ten_vel = batch.bind("ten_length"), batch.bind("ten_velocity")
-        site_xpos, xipos = batch.bind("site_xpos"), batch.bind("xipos")
-        info = sims[0].info
-        # live views of the batch's arrays: the tip site, the bucket's centre of mass and its
-        # applied wrench (apply_tip_force writes its x, z forces and y moment; the rest stay 0)
-        tip, com, xfrc = site_xpos[:, info.tip_site], xipos[:, info.bucket_body], xfrc_all[:, info.bucket_body]
+        # -- one MjData per simulation, stepped by the compiled loop (batch_loop.run_steps)
+        models = [sim.model for sim in sims]
+        datas = []
+        for k, m in enumerate(models):
+            d = mujoco.MjData(m)
+            d.qpos[:3] = q0[k]
+            datas.append(d)
+        mptr = np.array([m._address for m in models], dtype=np.int64)
+        dptr = np.array([d._address for d in datas], dtype=np.int64)
+        ad = bl.addresses(datas, [sim.info.tip_site for sim in sims], [sim.info.bucket_body for sim in sims], models)
+        # the stacked MjData fields the kernels read (gathered every step) and write (scattered)
+        qpos, qvel = np.zeros((n, 3)), np.zeros((n, 3))
+        ten_len, ten_vel = np.zeros((n, 3)), np.zeros((n, 3))
+        tip, com = np.zeros((n, 3)), np.zeros((n, 3))
+        ctrl, xfrc = np.zeros((n, 3)), np.zeros((n, 6))  # xfrc: the tip wrench on the bucket body
         cmd = np.zeros((n, 3))
         ref = np.full((n, 3), math.nan)
         dhat = np.full((n, 3), math.nan)
@@ -348,64 +337,44 @@ class BatchSimulator:
             rec_view = np.empty((n, 1, kn.WIDTH))
         tables = np.ascontiguousarray(tables.transpose(1, 0, 2))  # (steps, n, 2)
         rows = np.zeros(n, dtype=np.int64)
+        fail_step = np.full(n, -1, dtype=np.int64)
         use_friction = any(kn.stribeck(p) for p in params)
         any_load, any_closed = bool(has_load.any()), bool(closed.any())
         open_loop = ~closed  # the members driven by the command table
-        all_open = commands is not None and not closed.any()
-        commands_t = None if commands is None else np.ascontiguousarray(commands.transpose(1, 0, 2))  # step-major
+        has_commands = commands is not None
+        commands_t = np.ascontiguousarray(commands.transpose(1, 0, 2)) if has_commands else np.zeros((1, n, 3))
         compact = cols is not None
-        rec_kept = rec  # with compact, the kept columns go here from the scratch row rec_view
         keep = np.asarray(cols[0], dtype=np.int64) if compact else np.zeros(0, dtype=np.int64)
         forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
-        batch_step = kn.batch_step
-        abandon = self._abandon
-        running = np.arange(n)  # the members still stepping
-        step_ids = None  # what Batch.step gets: None (all) until a member stops
-        next_stop = int(steps.min())  # the next step at which a running member finishes
-        known = 0  # members with a nonzero status at the last bookkeeping (the others run)
-
-        def stop_bad():  # the members whose status is no longer 0 leave the running set
-            nonlocal running, step_ids, known, next_stop, active
-            running = running[status[running] == 0]
-            step_ids, known, active = running, n - running.size, closed & (status == 0)
-            if running.size:
-                next_stop = int(steps[running].min())
-
-        for i in range(nmax + 1):
-            t = i * dt
-            control = any_closed and i % ratio == 0
-            if all_open:
-                cmd[:] = commands_t[i]
-            elif commands is not None:  # the open-loop members (the controllers write the others)
-                cmd[open_loop] = commands_t[i, open_loop]
-            nonzero = batch_step(i, t, control, 0 if (row is None or not control) else row(i // ratio), delayed, qpos, qvel,
-                       state, hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last,
-                       ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl,
-                       simc, ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, 0 if compact else i,
-                       damping, compact, rec_kept, keep)
-            # the bookkeeping only when a member finishes or the kernels stopped one
-            if i >= next_stop or nonzero != known:
-                for k in running[status[running] >= kn.BAD_COMMAND]:
-                    errors[k] = (f"hydraulics left the physical envelope at t = {t:.3f} s "
-                                 f"({kn.status_message(int(status[k]))})")
-                    rows[k] = i
-                ok = running[status[running] == 0]
-                done = ok[steps[ok] == i]
-                status[done] = FINISHED
-                rows[done] = i + 1
-                stop_bad()
-                if running.size == 0:
-                    break
-            batch.step(step_ids, stage=_VEL)
-            if i % 100 == 0:
-                if abandon.is_set():
-                    raise _Abandoned
-                if not np.isfinite(qpos[:, :3].sum() + qvel[:, :3].sum()):
-                    self._check_finite(qpos, qvel, status, errors, rows, i, t)
-                    if status[running].any():
-                        stop_bad()
-                        if running.size == 0:
-                            break
+        noisy = row is not None
+        # blocks of steps between returns to Python (an abandoned run ends within one block); a
+        # block with noisy sensors stays inside one chunk of noise rows (Sensors.row draws it)
+        block = STEP_BLOCK
+        i = 0
+        while i <= nmax:
+            end = min(i + block, nmax + 1)
+            row_base = 0
+            if noisy and any_closed:
+                k0 = -(-i // ratio)  # the first controller sample at or after step i
+                row_base = k0 - row(k0)
+                end = min(end, (row_base + NOISE_CHUNK) * ratio)
+            left = bl.run_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
+                                ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
+                                sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row,
+                                H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc,
+                                ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping,
+                                compact, rec if compact else rec_view, keep, rows)
+            i = end
+            if left == 0:
+                break
+            if self._abandon.is_set():
+                raise _Abandoned
+        for k in range(n):
+            if fail_step[k] >= 0:
+                t = fail_step[k] * dt
+                code = int(status[k])
+                errors[k] = (f"MuJoCo reported an unstable state at t = {t:.3f} s" if code == kn.UNSTABLE else
+                             f"hydraulics left the physical envelope at t = {t:.3f} s ({kn.status_message(code)})")
         out = []
         for k in range(n):
             m = run_meta(params[k], dt, q0[k], sims[k].valve_sign, controllers[k],

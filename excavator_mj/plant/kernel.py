@@ -959,7 +959,8 @@ def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens
                z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap,
                cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load, tables, tip, com, xfrc,
                rec, row_i, damping, compact, rec_kept, keep):
-    """One step of the batch engine before ``Batch.step``, in the order of ``Simulator.run``:
+    """One step of the batch engine between ``mj_step1`` and ``mj_step2`` (``batch_loop.run_steps``),
+    in the order of ``Simulator.run``:
     with ``control``, sensors (noise row ``sample_row``) and the stacked controllers; else, with
     ``delayed`` sensors, their ring; hydraulics and seal friction (``friction``) into
     ``forces`` (N, 3), copied to ``ctrl`` for the running simulations;

@@ -138,7 +138,7 @@ def mujoco_profiler_off() -> bool:
     installed a timer of their own; returns whether it is off.
 
     The Python bindings install a native ``mjcb_time`` when they load, so every ``mj_step``
-    and ``Batch.step`` reads the clock twice per pipeline stage. On this 3-DOF model that is a
+    (and the batch engine's compiled loop) reads the clock twice per pipeline stage. On this 3-DOF model that is a
     quarter of the step (2.7 -> 2.05 us per ``mj_step``; docs/performance.md). The timers are
     diagnostics only: the physics and every record are the same bit for bit
     (tests/test_model.py). A timer installed with ``mujoco.set_mjcb_time`` is kept; without the

@@ -269,9 +269,6 @@ class Simulator:
         qpos2, qvel2 = qpos[None], qvel[None]
         tip2 = d.site_xpos[info.tip_site][None]
         len2, vel2 = d.ten_length[None], d.ten_velocity[None]
-        # read-only as the batch engine's bound arrays, so both compile the same kernel types
-        len2.flags.writeable = False
-        vel2.flags.writeable = False
         anchors2 = d.xanchor[None]
         com2 = d.xipos[info.bucket_body][None]
         xfrc2 = d.xfrc_applied[info.bucket_body][None]

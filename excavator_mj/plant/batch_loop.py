@@ -1,0 +1,190 @@
+"""The batch engine's step loop, compiled: many steps of N plants in one call (docs/performance.md).
+
+Each simulation has its own ``MjData``; the loop calls MuJoCo's ``mj_step1`` / ``mj_step2``
+(the C functions of the library the bindings load, resolved by name, so the compiled loop is
+cached like the other kernels) around ``kernel.batch_step``: the order of ``Simulator.run``,
+so a batch member reproduces its single run bit for bit (``tests/test_batch.py``). Without a
+Python iteration per step the loop holds no GIL between its calls (threads step their shards
+in parallel) and pays no per-step dispatch: 9 open-loop plants cost 36-46 us per step through
+``Batch.step`` and the Python loop, and about a third of that here.
+
+Per step ``i`` of :func:`run_steps`, for every running simulation s: ``mj_step1`` (position
+and velocity stages at the state), its MjData fields gathered into the stacked (N, 3) arrays
+the kernels read; ``kernel.batch_step`` (sensors, controllers, hydraulics, friction, tip load,
+record row); the cylinder forces and the tip wrench scattered back into its MjData; a
+simulation at its last step finishes here (status FINISHED, its record rows i + 1); then
+``mj_step2``. A state that is not finite, or that MuJoCo reset after a bad acceleration
+(``mj_checkAcc`` puts qpos back to qpos0 and qvel to 0), stops the simulation (UNSTABLE).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numba
+import numpy as np
+from llvmlite import binding as _llvm
+from numba import types
+from numba.extending import intrinsic
+
+from . import kernel as kn
+
+FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
+
+# columns of the per-simulation address table (MjData fields the loop reads and writes)
+AD_QPOS, AD_QVEL, AD_TENLEN, AD_TENVEL, AD_TIP, AD_COM, AD_XFRC, AD_CTRL, AD_QPOS0 = range(9)
+NADDR = 9
+
+
+def mujoco_library() -> Path:
+    """The MuJoCo shared library inside the installed ``mujoco`` package (the bindings' own)."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return found[0]
+    raise RuntimeError(f"the MuJoCo library is not in {folder}")
+
+
+_llvm.load_library_permanently(str(mujoco_library()))  # the compiled loop links to it by name
+_mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
+_mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
+
+
+@intrinsic
+def _f64(typingctx, address):
+    """The float64 array at ``address`` (an integer) as a pointer."""
+    if not isinstance(address, types.Integer):
+        return None
+    ptr = types.CPointer(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(ptr))
+
+    return ptr(address), codegen
+
+
+def addresses(datas, tip_site, bucket_body, models) -> np.ndarray:
+    """(N, NADDR) int64: every simulation's MjData field addresses for :func:`run_steps`
+    (``tip_site``, ``bucket_body``: one index per simulation; ``models``: each one's MjModel,
+    for qpos0). The arrays stay valid while the MjData (and MjModel) live."""
+    out = np.zeros((len(datas), NADDR), dtype=np.int64)
+    for s, (d, m) in enumerate(zip(datas, models)):
+        out[s, AD_QPOS] = d.qpos.ctypes.data
+        out[s, AD_QVEL] = d.qvel.ctypes.data
+        out[s, AD_TENLEN] = d.ten_length.ctypes.data
+        out[s, AD_TENVEL] = d.ten_velocity.ctypes.data
+        out[s, AD_TIP] = d.site_xpos[tip_site[s]].ctypes.data
+        out[s, AD_COM] = d.xipos[bucket_body[s]].ctypes.data
+        out[s, AD_XFRC] = d.xfrc_applied[bucket_body[s]].ctypes.data
+        out[s, AD_CTRL] = d.ctrl.ctypes.data
+        out[s, AD_QPOS0] = m.qpos0.ctypes.data
+    return out
+
+
+@numba.njit(**kn._JIT)
+def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com):
+    for s in range(status.shape[0]):
+        if status[s] != 0:
+            continue
+        a = _f64(ad[s, AD_QPOS])
+        b = _f64(ad[s, AD_QVEL])
+        c = _f64(ad[s, AD_TENLEN])
+        e = _f64(ad[s, AD_TENVEL])
+        f = _f64(ad[s, AD_TIP])
+        g = _f64(ad[s, AD_COM])
+        for k in range(3):
+            qpos[s, k] = a[k]
+            qvel[s, k] = b[k]
+            ten_len[s, k] = c[k]
+            ten_vel[s, k] = e[k]
+            tip[s, k] = f[k]
+            com[s, k] = g[k]
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def _unstable(ad, s):
+    """Whether simulation s's state after ``mj_step2`` is not finite or was reset by MuJoCo."""
+    q = _f64(ad[s, AD_QPOS])
+    v = _f64(ad[s, AD_QVEL])
+    q0 = _f64(ad[s, AD_QPOS0])
+    reset = True
+    for k in range(3):
+        if not (np.isfinite(q[k]) and np.isfinite(v[k])):
+            return True
+        if q[k] != q0[k] or v[k] != 0.0:
+            reset = False
+    return reset
+
+
+@numba.njit(**kn._JIT)
+def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
+              ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
+              active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu,
+              overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load, tables, tip, com,
+              xfrc, rec, damping, compact, rec_kept, keep, rows):
+    """Steps ``i0 .. i1 - 1`` of every running simulation (module docstring). ``steps`` (N,)
+    each one's last step; ``mptr``, ``dptr`` (N,) its MjModel / MjData addresses, ``ad`` its
+    field addresses (:func:`addresses`); ``fail_step`` (N,) gets the step at which a
+    simulation stopped with a non-FINISHED status, ``rows`` (N,) its record's row count.
+    ``commands_t`` (steps, N, 3): the open-loop members' valve commands (``has_commands``).
+    Noise rows are ``i // ratio - row_base`` (the caller draws the chunk; ``noisy``).
+    The rest are ``kernel.batch_step``'s arguments (with ``compact``, ``rec`` is the scratch
+    row; else the record itself, written at row i). Returns the number of running
+    simulations left."""
+    n = status.shape[0]
+    running = 0
+    for i in range(i0, i1):
+        t = i * dt
+        for s in range(n):
+            if status[s] == 0:
+                _mj_step1(mptr[s], dptr[s])
+        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com)
+        if has_commands:
+            for s in range(n):
+                if open_loop[s] and status[s] == 0:
+                    for k in range(3):
+                        cmd[s, k] = commands_t[i, s, k]
+        control = any_closed and i % ratio == 0
+        sample_row = 0
+        if noisy and control:
+            sample_row = i // ratio - row_base
+        row_i = i
+        if compact:
+            row_i = 0
+        kn.batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
+                      active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
+                      nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load,
+                      tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
+        running = 0
+        for s in range(n):
+            st = status[s]
+            if st == FINISHED:
+                continue
+            if st != 0:  # the kernels stopped it at this step (row i not written)
+                if fail_step[s] < 0:
+                    fail_step[s] = i
+                    rows[s] = i
+                continue
+            c = _f64(ad[s, AD_CTRL])
+            x = _f64(ad[s, AD_XFRC])
+            for k in range(3):
+                c[k] = ctrl[s, k]
+            for k in range(6):
+                x[k] = xfrc[s, k]
+            if i == steps[s]:
+                status[s] = FINISHED
+                rows[s] = i + 1
+                continue
+            _mj_step2(mptr[s], dptr[s])
+            if _unstable(ad, s):
+                status[s] = kn.UNSTABLE
+                fail_step[s] = i
+                rows[s] = i + 1
+                continue
+            running += 1
+        if running == 0:
+            return 0
+    return running
