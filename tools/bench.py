@@ -7,9 +7,12 @@ tuned design, 6 kN + 6 kN at 0.5 Hz), over its first ``--duration`` seconds:
   forces and tip load of a recorded closed-loop run written to ``ctrl``/``xfrc_applied``);
 * ``bare_batch_step``: ``Batch.step`` of N = ``--n`` copies replaying the same motion;
 * ``single_closed_loop``: ``Simulator.run`` with controller, hydraulics, load and record;
-* ``batch_closed_loop_N``: ``BatchSimulator.run`` of N identical closed loops, N = 1, 16, 256.
+* ``batch_closed_loop_N``: ``BatchSimulator.run`` of N identical closed loops, N = 1, 16, 256,
+  with the full record (49 columns); best of ``--repeat`` like the others, and
+  ``..._first_run_per_s`` for the first run of each size, whose record memory is fresh.
 
-Rates are plant-steps per second of CPU time (the machine is shared; wall time beside it). CPU
+MuJoCo's built-in profiler is off in every part (``model.mujoco_profiler_off``: the package turns
+it off when it loads its model, before the bare runs). Rates are plant-steps per second of CPU time (the machine is shared; wall time beside it). CPU
 time counts every thread of the process, so the single-run parts are measured before any
 MuJoCo batch (whose worker threads would be counted) exists.
 Prints one JSON line with the rates and the ratios ``single_closed_loop_ratio`` (single run /
@@ -136,12 +139,15 @@ def main():
             assert all(r.error is None for r in res)
             return time.process_time() - c0, time.perf_counter() - w0
 
-        runs = [run_batch() for _ in range(a.repeat if n < 256 else 1)]
+        runs = [run_batch() for _ in range(a.repeat)]
         del batch
         gc.collect()
         cpu, wall = min(r[0] for r in runs), min(r[1] for r in runs)
         out[f"batch_closed_loop_{n}_per_s"] = round(n * steps / cpu)
         out[f"batch_closed_loop_{n}_wall_per_s"] = round(n * steps / wall)
+        # the first run of a size: its record memory fresh (first touch, about 2-9 ns per byte
+        # on this VM), the later ones reuse it (plant.batch.RecordBlocks)
+        out[f"batch_closed_loop_{n}_first_run_per_s"] = round(n * steps / runs[0][0])
     out["single_closed_loop_ratio"] = round(out["single_closed_loop_per_s"] / out["bare_mj_step_per_s"], 3)
     out["batch_ratio"] = round(out[f"batch_closed_loop_{nbig}_per_s"] / out[f"bare_batch_step_{nbig}_per_s"], 3)
     out["batch_ratio_wall"] = round(out[f"batch_closed_loop_{nbig}_wall_per_s"] / out[f"bare_batch_step_{nbig}_wall_per_s"], 3)
