@@ -107,6 +107,31 @@ def test_a_diverging_member_stops_alone_with_its_partial_record():
     assert np.array_equal(alone["q"], res[2].record["q"])
 
 
+def test_a_member_that_mujoco_resets_stops_alone():
+    """A tip load so large that MuJoCo finds a huge acceleration (it then resets that MjData to
+    qpos0: mj_checkAcc): the member stops with an unstable-state error at that time and keeps
+    its rows before it; the others run on as they would alone."""
+
+    class Kick:
+        def tabulate(self, times):
+            out = np.zeros((len(times), 2))
+            out[np.asarray(times) > 0.1, 1] = -1e30  # N
+            return out
+
+    sim = Simulator()
+    n, dur = 3, 0.3
+    steps = int(round(dur / sim.dt)) + 1
+    commands = np.zeros((n, steps, 3))
+    commands[:, :, 0] = 0.2
+    res = BatchSimulator([None] * n).run(dur, commands=commands, loads=[None, Kick(), None])
+    assert res[0].error is None and res[2].error is None
+    assert "MuJoCo reported an unstable state at t = 0.10" in res[1].error, res[1].error
+    rec = res[1].record
+    assert 0.1 <= rec["t"][-1] < 0.102 and np.all(np.isfinite(rec["q"]))
+    alone = Simulator().run(dur, command=lambda x: commands[0, int(round(x / sim.dt))])
+    assert np.array_equal(alone["q"], res[0].record["q"])
+
+
 def test_batch_is_independent_of_threads_and_chunking(monkeypatch):
     cases = _cases(6, seed=5)
     parts = [_parts(*c) for c in cases]

@@ -317,7 +317,7 @@ class BatchSimulator:
             datas.append(d)
         mptr = np.array([m._address for m in models], dtype=np.int64)
         dptr = np.array([d._address for d in datas], dtype=np.int64)
-        ad = bl.addresses(datas, [sim.info.tip_site for sim in sims], [sim.info.bucket_body for sim in sims], models)
+        ad = bl.addresses(datas, [sim.info.tip_site for sim in sims], [sim.info.bucket_body for sim in sims])
         # the stacked MjData fields the kernels read (gathered every step) and write (scattered)
         qpos, qvel = np.zeros((n, 3)), np.zeros((n, 3))
         ten_len, ten_vel = np.zeros((n, 3)), np.zeros((n, 3))

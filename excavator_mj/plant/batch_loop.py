@@ -13,8 +13,8 @@ and velocity stages at the state), its MjData fields gathered into the stacked (
 the kernels read; ``kernel.batch_step`` (sensors, controllers, hydraulics, friction, tip load,
 record row); the cylinder forces and the tip wrench scattered back into its MjData; a
 simulation at its last step finishes here (status FINISHED, its record rows i + 1); then
-``mj_step2``. A state that is not finite, or that MuJoCo reset after a bad acceleration
-(``mj_checkAcc`` puts qpos back to qpos0 and qvel to 0), stops the simulation (UNSTABLE).
+``mj_step2``. A state that is not finite, or an acceleration MuJoCo calls bad (its
+``mjWARN_BADQACC``: NaN or beyond 1e10), stops the simulation (UNSTABLE).
 """
 
 from __future__ import annotations
@@ -33,8 +33,9 @@ from . import kernel as kn
 FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
 
 # columns of the per-simulation address table (MjData fields the loop reads and writes)
-AD_QPOS, AD_QVEL, AD_TENLEN, AD_TENVEL, AD_TIP, AD_COM, AD_XFRC, AD_CTRL, AD_QPOS0 = range(9)
+AD_QPOS, AD_QVEL, AD_TENLEN, AD_TENVEL, AD_TIP, AD_COM, AD_XFRC, AD_CTRL, AD_QACC = range(9)
 NADDR = 9
+MJ_MAXVAL = 1e10  # mjMAXVAL: MuJoCo's bound on a sane acceleration (mj_checkAcc warns beyond it)
 
 
 def mujoco_library() -> Path:
@@ -65,12 +66,12 @@ def _f64(typingctx, address):
     return ptr(address), codegen
 
 
-def addresses(datas, tip_site, bucket_body, models) -> np.ndarray:
+def addresses(datas, tip_site, bucket_body) -> np.ndarray:
     """(N, NADDR) int64: every simulation's MjData field addresses for :func:`run_steps`
-    (``tip_site``, ``bucket_body``: one index per simulation; ``models``: each one's MjModel,
-    for qpos0). The arrays stay valid while the MjData (and MjModel) live."""
+    (``tip_site``, ``bucket_body``: one index per simulation). The addresses stay valid while
+    the MjData live."""
     out = np.zeros((len(datas), NADDR), dtype=np.int64)
-    for s, (d, m) in enumerate(zip(datas, models)):
+    for s, d in enumerate(datas):
         out[s, AD_QPOS] = d.qpos.ctypes.data
         out[s, AD_QVEL] = d.qvel.ctypes.data
         out[s, AD_TENLEN] = d.ten_length.ctypes.data
@@ -79,7 +80,7 @@ def addresses(datas, tip_site, bucket_body, models) -> np.ndarray:
         out[s, AD_COM] = d.xipos[bucket_body[s]].ctypes.data
         out[s, AD_XFRC] = d.xfrc_applied[bucket_body[s]].ctypes.data
         out[s, AD_CTRL] = d.ctrl.ctypes.data
-        out[s, AD_QPOS0] = m.qpos0.ctypes.data
+        out[s, AD_QACC] = d.qacc.ctypes.data
     return out
 
 
@@ -106,17 +107,17 @@ def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com):
 
 @numba.njit(**kn._JIT)
 def _unstable(ad, s):
-    """Whether simulation s's state after ``mj_step2`` is not finite or was reset by MuJoCo."""
+    """Whether simulation s's step was unstable: a state that is not finite, or an acceleration
+    MuJoCo calls bad (NaN or beyond mjMAXVAL: its mjWARN_BADQACC, which the single run reads)."""
     q = _f64(ad[s, AD_QPOS])
     v = _f64(ad[s, AD_QVEL])
-    q0 = _f64(ad[s, AD_QPOS0])
-    reset = True
+    a = _f64(ad[s, AD_QACC])
     for k in range(3):
         if not (np.isfinite(q[k]) and np.isfinite(v[k])):
             return True
-        if q[k] != q0[k] or v[k] != 0.0:
-            reset = False
-    return reset
+        if not (-MJ_MAXVAL <= a[k] <= MJ_MAXVAL):
+            return True
+    return False
 
 
 @numba.njit(**kn._JIT)
