@@ -286,9 +286,9 @@ def _run(sim, q0, cmd, duration):
 
 
 #: the smallest round run on the batch engine; smaller rounds run one by one (the records are
-#: the same either way, bit for bit). With the command tables built vectorised and the batch
-#: sharded over threads, rounds of 6 and more pay: measured in docs/identification.md.
-BATCH_MIN_RUNS = 6
+#: the same either way, bit for bit). The batch's compiled loop costs less than the single
+#: run's Python loop even for one run, so every round goes to it (docs/identification.md).
+BATCH_MIN_RUNS = 1
 #: the record fields the experiments read (the sizing, the margins and the samples)
 EXPERIMENT_FIELDS = ("t", "q", "qd", "h", "p1", "p2", "command")
 
