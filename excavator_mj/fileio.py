@@ -39,9 +39,10 @@ def _signals_held():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held, arrived = (signal.SIGINT, signal.SIGTERM), []
-    old = {s: signal.signal(s, lambda signum, frame: arrived.append(signum)) for s in held}
-    try:
+    held, arrived, old = (signal.SIGINT, signal.SIGTERM), [], {}
+    try:  # inside the try: a signal between the two installs still gets its handler back
+        for s in held:
+            old[s] = signal.signal(s, lambda signum, frame: arrived.append(signum))
         yield
     finally:
         for s, handler in old.items():

@@ -237,13 +237,14 @@ def test_an_interrupted_batch_stops_its_threads_promptly():
     sim = Simulator()
     batch = BatchSimulator.of(sim, 16, nthread=2)
     assert len(batch.shards()) == 2
-    cmds = np.zeros((16, 40001, 3))
+    cmds = np.zeros((16, 160001, 3))
     cmds[:, :, 0] = 0.2
+    batch.run(0.01, commands=cmds[:, :21])  # compiled first (a fresh machine compiles the loop here)
     timer = threading.Timer(0.5, _thread.interrupt_main)
     timer.start()
     t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
-        batch.run(20.0, commands=cmds)  # 16 x 40000 steps: about 20 s of CPU uninterrupted
+        batch.run(80.0, commands=cmds)  # 16 x 160000 steps: about 8 s of CPU uninterrupted
     assert time.perf_counter() - t0 < 5.0
     assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone
 
@@ -257,9 +258,11 @@ def test_an_interrupted_run_of_many_chunks_stops_its_workers_promptly():
 
     from excavator_mj.task.batch_runner import run_tasks
 
-    scn = load_scenario(None, {"trajectory.duration": 20.0})
-    cases = [(scn, "p+ff", "paper.toml")] * 16  # 8 chunks of 2 on 2 workers: about 30 s of CPU
-    timer = threading.Timer(1.0, _thread.interrupt_main)
+    short = load_scenario(None, {"trajectory.duration": 0.5})
+    run_tasks([(short, "p+ff", "paper.toml")] * 4, chunk=2, nthread=2, keep_records=False)  # compiled first
+    scn = load_scenario(None, {"trajectory.duration": 60.0})
+    cases = [(scn, "p+ff", "paper.toml")] * 16  # 8 chunks of 2 on 2 workers: about 8 s of CPU
+    timer = threading.Timer(0.5, _thread.interrupt_main)
     timer.start()
     t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
