@@ -3,3 +3,19 @@ import sys
 
 sys.path.insert(0, os.path.dirname(__file__))  # tests/planar_arm.py, the independent model
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+import signal  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def ctrl_c():
+    """Ctrl-C as a user's terminal delivers it: Python's KeyboardInterrupt handler for the test,
+    whatever the test process inherited (a shell starting it in the background sets SIGINT to
+    ignored, and then neither a SIGINT nor ``_thread.interrupt_main`` raises)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -228,7 +228,7 @@ def test_identification_experiments_on_the_batch_equal_one_by_one():
         assert a[k].margins == b[k].margins
 
 
-def test_an_interrupted_batch_stops_its_threads_promptly():
+def test_an_interrupted_batch_stops_its_threads_promptly(ctrl_c):
     """Ctrl-C during a sharded run: the other shards stop within 100 steps, not at the end."""
     import _thread
     import threading
@@ -249,7 +249,7 @@ def test_an_interrupted_batch_stops_its_threads_promptly():
     assert not [t for t in threading.enumerate() if t.name.startswith("ThreadPoolExecutor")]  # the shards are gone
 
 
-def test_an_interrupted_run_of_many_chunks_stops_its_workers_promptly():
+def test_an_interrupted_run_of_many_chunks_stops_its_workers_promptly(ctrl_c):
     """Ctrl-C while chunks run on worker threads (run_tasks, more cases than a chunk): the
     running chunks stop within 100 steps, the queued ones never start, no worker is left."""
     import _thread

@@ -356,7 +356,7 @@ def test_diverged_reproduce_writes_beside_a_good_output_folder(tmp_path):
     assert json.loads((tmp_path / "out.partial" / "metrics.json").read_text())["runs"][0]["warnings"]
 
 
-def test_a_signal_during_the_renames_of_a_set_waits_until_the_set_is_complete(tmp_path, monkeypatch):
+def test_a_signal_during_the_renames_of_a_set_waits_until_the_set_is_complete(tmp_path, monkeypatch, ctrl_c):
     from excavator_mj.fileio import OutputFiles, write_text
 
     real_replace = os.replace
