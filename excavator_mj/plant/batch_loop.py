@@ -129,7 +129,8 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
     """Steps ``i0 .. i1 - 1`` of every running simulation (module docstring). ``steps`` (N,)
     each one's last step; ``mptr``, ``dptr`` (N,) its MjModel / MjData addresses, ``ad`` its
     field addresses (:func:`addresses`); ``fail_step`` (N,) gets the step at which a
-    simulation stopped with a non-FINISHED status, ``rows`` (N,) its record's row count.
+    simulation stopped with a non-FINISHED status, ``rows`` (N,) its record's row count; a
+    stopped simulation's ``active`` (its controller steps) goes false.
     ``commands_t`` (steps, N, 3): the open-loop members' valve commands (``has_commands``).
     Noise rows are ``i // ratio - row_base`` (the caller draws the chunk; ``noisy``).
     The rest are ``kernel.batch_step``'s arguments (with ``compact``, ``rec`` is the scratch
@@ -168,6 +169,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
                 if fail_step[s] < 0:
                     fail_step[s] = i
                     rows[s] = i
+                    active[s] = False  # its controller stops too
                 continue
             c = _f64(ad[s, AD_CTRL])
             x = _f64(ad[s, AD_XFRC])
@@ -178,12 +180,14 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
             if i == steps[s]:
                 status[s] = FINISHED
                 rows[s] = i + 1
+                active[s] = False
                 continue
             _mj_step2(mptr[s], dptr[s])
             if _unstable(ad, s):
                 status[s] = kn.UNSTABLE
                 fail_step[s] = i
                 rows[s] = i + 1
+                active[s] = False
                 continue
             running += 1
         if running == 0:
