@@ -966,8 +966,7 @@ def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens
     ``forces`` (N, 3), copied to ``ctrl`` for the running simulations;
     the tip load ``tables[i]`` (``any_load``) and the record row (``row_i`` of ``rec``, or with
     ``compact`` a scratch row whose ``keep`` columns go to ``rec_kept[i]``). The same kernels
-    as one call each, so the same numbers. Returns how many simulations have a nonzero status
-    (finished or stopped)."""
+    as one call each, so the same numbers."""
     if control:
         sensors_step(i, sample_row, True, qpos, qvel, state, hist, sens, noise, sensed, status, active)
         controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
@@ -990,8 +989,4 @@ def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens
     record_rows(rec, row_i, t, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping, status, sensed)
     if compact:
         gather_columns(rec, rec_kept, i, keep, status)
-    stopped = 0
-    for s in range(status.shape[0]):
-        if status[s] != 0:
-            stopped += 1
-    return stopped
+    return 0
