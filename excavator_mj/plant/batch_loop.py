@@ -1,12 +1,12 @@
-"""The batch engine's step loop, compiled: many steps of N plants in one call (docs/performance.md).
+"""The batch engine's step loop, compiled: many steps of N plants in one call (docs/sweep.md).
 
 Each simulation has its own ``MjData``; the loop calls MuJoCo's ``mj_step1`` / ``mj_step2``
 (the C functions of the library the bindings load, resolved by name, so the compiled loop is
 cached like the other kernels) around ``kernel.batch_step``: the order of ``Simulator.run``,
 so a batch member reproduces its single run bit for bit (``tests/test_batch.py``). Without a
 Python iteration per step the loop holds no GIL between its calls (threads step their shards
-in parallel) and pays no per-step dispatch: 9 open-loop plants cost 36-46 us per step through
-``Batch.step`` and the Python loop, and about a third of that here.
+in parallel) and pays no per-step dispatch: 18 open-loop plants on two threads cost 54-58 us
+per step per thread through ``Batch.step`` and a Python loop, and 34-42 us here.
 
 Per step ``i`` of :func:`run_steps`, for every running simulation s: ``mj_step1`` (position
 and velocity stages at the state), its MjData fields gathered into the stacked (N, 3) arrays
@@ -29,6 +29,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from . import kernel as kn
+from .model import mujoco_library
 
 FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
 
@@ -38,17 +39,10 @@ NADDR = 9
 MJ_MAXVAL = 1e10  # mjMAXVAL: MuJoCo's bound on a sane acceleration (mj_checkAcc warns beyond it)
 
 
-def mujoco_library() -> Path:
-    """The MuJoCo shared library inside the installed ``mujoco`` package (the bindings' own)."""
-    folder = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
-        found = sorted(folder.glob(pattern))
-        if found:
-            return found[0]
-    raise RuntimeError(f"the MuJoCo library is not in {folder}")
-
-
-_llvm.load_library_permanently(str(mujoco_library()))  # the compiled loop links to it by name
+_LIB = mujoco_library()
+if _LIB is None:
+    raise ImportError(f"the MuJoCo library is not in {Path(mujoco.__file__).parent}: the batch loop needs it")
+_llvm.load_library_permanently(str(_LIB))  # the compiled loop links to it by name
 _mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
 _mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
 

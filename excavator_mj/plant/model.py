@@ -152,20 +152,30 @@ def mujoco_profiler_off() -> bool:
     return True
 
 
+def mujoco_library() -> Path | None:
+    """The MuJoCo shared library inside the installed ``mujoco`` package (the bindings' own),
+    or None if it is not there (an unusual build)."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return found[0]
+    return None
+
+
 @functools.lru_cache(maxsize=1)
 def _mjcb_time_slot():
     """``mjcb_time`` (the C global of the MuJoCo library the bindings load) as a ctypes pointer,
     or None when the library cannot be found."""
     import ctypes
 
-    folder = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
-        for lib in sorted(folder.glob(pattern)):
-            try:
-                return ctypes.c_void_p.in_dll(ctypes.CDLL(str(lib)), "mjcb_time")
-            except (OSError, ValueError):
-                continue
-    return None
+    lib = mujoco_library()
+    if lib is None:
+        return None
+    try:
+        return ctypes.c_void_p.in_dll(ctypes.CDLL(str(lib)), "mjcb_time")
+    except (OSError, ValueError):
+        return None
 
 
 def load_model(params: Params | None = None, path: str | Path | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
