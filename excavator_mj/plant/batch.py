@@ -94,8 +94,6 @@ class BatchSimulator:
         if len(dts) != 1:
             raise UserError(f"batch: every simulation needs the same time step, got {sorted(dts)}")
         self.dt = dts.pop()
-        layouts = {(s.model.nq, s.model.nv, s.model.nu, s.model.nbody, s.model.ntendon) for s in self.sims}
-        self._groups = self._group_by_layout() if len(layouts) > 1 else [list(range(self.n))]
 
     @classmethod
     def of(cls, sim: Simulator, n: int, *, nthread: int = 0) -> "BatchSimulator":
@@ -103,14 +101,7 @@ class BatchSimulator:
         self = cls.__new__(cls)
         self.params, self.n, self.nthread = [sim.params] * n, n, int(nthread)
         self.sims, self.dt = [sim] * n, sim.dt
-        self._groups = [list(range(n))]
         return self
-
-    def _group_by_layout(self):
-        groups: dict[tuple, list[int]] = {}
-        for i, s in enumerate(self.sims):
-            groups.setdefault((s.model.nq, s.model.nv, s.model.nu, s.model.nbody, s.model.ntendon), []).append(i)
-        return list(groups.values())
 
     def run(self, duration, *, q0=None, controllers=None, commands=None, loads=None,
             meta=None, fields=None, abandon: threading.Event | None = None) -> list[BatchResult]:
@@ -126,7 +117,7 @@ class BatchSimulator:
         ``fields``: the record fields to keep (names of ``record.FIELDS``; None: all). A short
         list (the task metrics need ``runner.METRIC_FIELDS``) keeps a smaller record: the same
         values, a third of the memory and of its cost per step. ``abandon``: an event another
-        thread may set to end the run early (within 100 steps; the run then raises).
+        thread may set to end the run early (within ``STEP_BLOCK`` steps; the run then raises).
         Returns one :class:`BatchResult` per simulation, in order."""
         n = self.n
         durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
@@ -170,7 +161,7 @@ class BatchSimulator:
                         raise f.exception()
                 done = [f.result() for f in futures]
             except BaseException:
-                self._abandon.set()  # the other shards end within 100 steps instead of running on
+                self._abandon.set()  # the other shards end within a block instead of running on
                 raise
             finally:
                 pool.shutdown(wait=True)
@@ -180,10 +171,11 @@ class BatchSimulator:
         return results
 
     def shards(self, steps=None) -> list[list[int]]:
-        """The simulations of each shard (one compiled loop, batch_loop.run_steps): every model-layout
-        group split over up to ``nthread`` (0: the CPU count) threads, at least ``MIN_SHARD``
-        runs per thread, and into shards of at most ``MAX_SHARD`` runs, a multiple of the
-        thread count of them; the threads take the shards in turn, each stepping one shard's
+        """The simulations of each shard (one compiled loop, batch_loop.run_steps; every member has
+        its own MjData, so plants of any model share a shard): split over up to ``nthread`` (0: the
+        CPU count) threads, at least ``MIN_SHARD`` runs per thread, and into shards of at most
+        ``MAX_SHARD`` runs, a multiple of the thread count of them; the threads take the shards
+        in turn, each stepping one shard's
         whole loop (hydraulics, controllers and record included: the kernels release the GIL).
         Small shards keep a shard's plants in the core's cache: a thread steps 2 x 50 plants
         one shard after the other faster than 100 at once. With ``steps`` (each simulation's
@@ -191,24 +183,18 @@ class BatchSimulator:
         loaded shard), else equal counts; the most loaded come first. Records do not depend on
         the sharding."""
         workers = self.nthread or os.cpu_count() or 1
-        out = []
-        for group in self._groups:
-            k = max(1, min(workers, len(group) // MIN_SHARD))
-            count = k * math.ceil(len(group) / (k * MAX_SHARD))
-            if steps is None:
-                out += [[int(i) for i in part] for part in np.array_split(np.asarray(group), count)]
-                continue
-            parts, load = [[] for _ in range(count)], [0] * count
-            for i in sorted(group, key=lambda i: (-int(steps[i]), i)):
-                j = load.index(min(load))
-                parts[j].append(int(i))
-                load[j] += int(steps[i])
-            out += [sorted(p) for p in parts if p]
-        if steps is not None:
-            out.sort(key=lambda p: -sum(int(steps[i]) for i in p))
-        return out
+        k = max(1, min(workers, self.n // MIN_SHARD))
+        count = k * math.ceil(self.n / (k * MAX_SHARD))
+        if steps is None:
+            return [[int(i) for i in part] for part in np.array_split(np.arange(self.n), count)]
+        parts, load = [[] for _ in range(count)], [0] * count
+        for i in sorted(range(self.n), key=lambda i: (-int(steps[i]), i)):
+            j = load.index(min(load))
+            parts[j].append(i)
+            load[j] += int(steps[i])
+        return sorted((sorted(p) for p in parts if p), key=lambda p: -sum(int(steps[i]) for i in p))
 
-    # -- one group of simulations that share a model layout ---------------------------------
+    # -- one shard: its set-up, its compiled loop, its results ---------------------------------
     def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None):
         n = len(ids)
         sims = [self.sims[i] for i in ids]
@@ -322,7 +308,7 @@ class BatchSimulator:
         qpos, qvel = np.zeros((n, 3)), np.zeros((n, 3))
         ten_len, ten_vel = np.zeros((n, 3)), np.zeros((n, 3))
         tip, com = np.zeros((n, 3)), np.zeros((n, 3))
-        ctrl, xfrc = np.zeros((n, 3)), np.zeros((n, 6))  # xfrc: the tip wrench on the bucket body
+        xfrc = np.zeros((n, 6))  # the tip wrench on the bucket body
         cmd = np.zeros((n, 3))
         ref = np.full((n, 3), math.nan)
         dhat = np.full((n, 3), math.nan)
@@ -345,14 +331,13 @@ class BatchSimulator:
         commands_t = np.ascontiguousarray(commands.transpose(1, 0, 2)) if has_commands else np.zeros((1, n, 3))
         compact = cols is not None
         keep = np.asarray(cols[0], dtype=np.int64) if compact else np.zeros(0, dtype=np.int64)
-        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into ctrl
+        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into each MjData's ctrl
         noisy = row is not None
         # blocks of steps between returns to Python (an abandoned run ends within one block); a
         # block with noisy sensors stays inside one chunk of noise rows (Sensors.row draws it)
-        block = STEP_BLOCK
         i = 0
         while i <= nmax:
-            end = min(i + block, nmax + 1)
+            end = min(i + STEP_BLOCK, nmax + 1)
             row_base = 0
             if noisy and any_closed:
                 k0 = -(-i // ratio)  # the first controller sample at or after step i
@@ -362,8 +347,8 @@ class BatchSimulator:
                                 ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
                                 sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row,
                                 H, G, ctl_out, xnext, nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc,
-                                ctrl, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping,
-                                compact, rec if compact else rec_view, keep, rows)
+                                forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping, compact,
+                                rec, keep, rows)
             i = end
             if left == 0:
                 break
@@ -443,8 +428,6 @@ RECORD_BLOCKS = RecordBlocks()
 
 def record_columns(fields) -> tuple[list[int], list[tuple[str, int]]]:
     """(the record's column indices of ``fields``, [(field, width)]) in ``FIELDS`` order."""
-    from .record import COLUMNS
-
     names = set(fields)
     unknown = names - {name for name, _ in COLUMNS}
     if unknown:

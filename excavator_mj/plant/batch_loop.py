@@ -79,7 +79,9 @@ def addresses(datas, tip_site, bucket_body) -> np.ndarray:
 
 
 @numba.njit(**kn._JIT)
-def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com):
+def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load):
+    """Every running simulation's MjData fields the kernels read into the stacked (N, 3) arrays
+    (the bucket's centre of mass only when a tip load needs it)."""
     for s in range(status.shape[0]):
         if status[s] != 0:
             continue
@@ -88,14 +90,16 @@ def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com):
         c = _f64(ad[s, AD_TENLEN])
         e = _f64(ad[s, AD_TENVEL])
         f = _f64(ad[s, AD_TIP])
-        g = _f64(ad[s, AD_COM])
         for k in range(3):
             qpos[s, k] = a[k]
             qvel[s, k] = b[k]
             ten_len[s, k] = c[k]
             ten_vel[s, k] = e[k]
             tip[s, k] = f[k]
-            com[s, k] = g[k]
+        if any_load:
+            g = _f64(ad[s, AD_COM])
+            for k in range(3):
+                com[s, k] = g[k]
     return 0
 
 
@@ -118,7 +122,7 @@ def _unstable(ad, s):
 def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
               ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
               active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu,
-              overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load, tables, tip, com,
+              overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, tip, com,
               xfrc, rec, damping, compact, rec_kept, keep, rows):
     """Steps ``i0 .. i1 - 1`` of every running simulation (module docstring). ``steps`` (N,)
     each one's last step; ``mptr``, ``dptr`` (N,) its MjModel / MjData addresses, ``ad`` its
@@ -137,7 +141,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
         for s in range(n):
             if status[s] == 0:
                 _mj_step1(mptr[s], dptr[s])
-        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com)
+        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load)
         if has_commands:
             for s in range(n):
                 if open_loop[s] and status[s] == 0:
@@ -152,7 +156,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
             row_i = 0
         kn.batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
                       active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
-                      nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load,
+                      nx, iu, overlap, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load,
                       tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
         running = 0
         for s in range(n):
@@ -165,17 +169,18 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
                     rows[s] = i
                     active[s] = False  # its controller stops too
                 continue
-            c = _f64(ad[s, AD_CTRL])
-            x = _f64(ad[s, AD_XFRC])
-            for k in range(3):
-                c[k] = ctrl[s, k]
-            for k in range(6):
-                x[k] = xfrc[s, k]
             if i == steps[s]:
                 status[s] = FINISHED
                 rows[s] = i + 1
                 active[s] = False
                 continue
+            c = _f64(ad[s, AD_CTRL])
+            for k in range(3):
+                c[k] = forces[s, k]
+            if any_load:
+                x = _f64(ad[s, AD_XFRC])
+                for k in range(6):
+                    x[k] = xfrc[s, k]
             _mj_step2(mptr[s], dptr[s])
             if _unstable(ad, s):
                 status[s] = kn.UNSTABLE

@@ -957,13 +957,13 @@ def gather_columns(row, rec, i, keep, status):
 @numba.njit(**_JIT)
 def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status, active,
                z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, overlap,
-               cmd, ref, dhat, ten_len, ten_vel, cyl, simc, ctrl, forces, friction, any_load, tables, tip, com, xfrc,
+               cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, tip, com, xfrc,
                rec, row_i, damping, compact, rec_kept, keep):
     """One step of the batch engine between ``mj_step1`` and ``mj_step2`` (``batch_loop.run_steps``),
     in the order of ``Simulator.run``:
     with ``control``, sensors (noise row ``sample_row``) and the stacked controllers; else, with
     ``delayed`` sensors, their ring; hydraulics and seal friction (``friction``) into
-    ``forces`` (N, 3), copied to ``ctrl`` for the running simulations;
+    ``forces`` (N, 3) (the caller puts them into each running simulation's ctrl);
     the tip load ``tables[i]`` (``any_load``) and the record row (``row_i`` of ``rec``, or with
     ``compact`` a scratch row whose ``keep`` columns go to ``rec_kept[i]``). The same kernels
     as one call each, so the same numbers."""
@@ -974,15 +974,9 @@ def batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens
         controller_outputs(active, ctl_out, z, iq, cmd, ref, dhat)
     elif delayed:
         sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise, sensed, status, active)
-    # the forces into a C-contiguous scratch (the bound ctrl is strided): the kernels then have
-    # the single run's argument types and compile once for both
     hydraulics_step(cmd, ten_len, state, cyl, simc, status, forces)
     if friction:
         seal_friction_step(ten_vel, cyl, status, forces)
-    for s in range(forces.shape[0]):
-        if status[s] == 0:
-            for k in range(3):
-                ctrl[s, k] = forces[s, k]
     fext = tables[i]
     if any_load:
         apply_tip_force(fext, tip, com, xfrc)
