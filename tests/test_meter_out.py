@@ -78,7 +78,8 @@ def _batch(overrides=None):
 
 
 #: the field at its default on every joint (machine's preset sets the arm's: this is the preset before)
-DEFAULT = {f"{j}.rod_meter_out_ratio": 0.0 for j in J}
+#: (and the head's notch, head_meter_out_ratio: machine's preset sets the boom's; 0 = the plant before it)
+DEFAULT = {**{f"{j}.rod_meter_out_ratio": 0.0 for j in J}, **{f"{j}.head_meter_out_ratio": 0.0 for j in J}}
 
 #: runs whose records must not change with the field at its default: name -> digest of its record(s)
 CASES = {
@@ -203,6 +204,40 @@ def test_extending_meters_out_through_the_notch_and_retracting_meters_in_through
     worst, n_ext, n_ret = _law_check(rec, params, sim.valve_sign, retracting=True)
     print(f"{preset}: worst relative error {worst:.2e} over {n_ext} extending and {n_ret} retracting samples")
     assert n_ext > 1000 and n_ret > 1000
+    assert worst <= 1e-8
+
+
+#: per joint head_meter_out_ratio (the boom-down notch of machine's boom, here on every joint)
+HEAD_RATIOS = {"boom": 0.4, "arm": 0.55, "bucket": 0.7}
+
+
+@pytest.mark.parametrize("preset,extra", [
+    ("paper", {"plant.hydraulic_substeps": 1}),
+    ("paper_legacy", {}),
+    ("machine", {"plant.hydraulic_substeps": 1, "supply.mode": "ideal", "plant.supply_pressure": 20e6,
+                    **{f"{j}.{w}_leakage": 0.0 for j in J for w in ("internal", "external")}}),
+    ("machine", {"plant.hydraulic_substeps": 1, **{f"{j}.{w}_leakage": 0.0 for j in J for w in ("internal", "external")}}),
+])
+def test_retracting_meters_the_head_out_through_its_notch(preset, extra):
+    """head_meter_out_ratio r_h: while the cylinder retracts (a < 0) the head chamber meters out to
+    tank through r_h k |a|: q1 = -r_h k |a| f(p1 - p_t) on every step where p1 is not clipped, to
+    rounding as the rod's law above; the load-sensing machine (last case) too, its meter-out is no
+    compensated edge."""
+    params = load_params(preset, {**{f"{j}.head_meter_out_ratio": r for j, r in HEAD_RATIOS.items()}, **extra})
+    sim = Simulator(params)
+    rec = sim.run(1.2, command=_reversals)
+    pl = params.plant
+    a = metering_openings(rec, params, sim.valve_sign)
+    worst, n = 0.0, 0
+    for i, j in enumerate(params.joints):
+        k = pl.discharge_coefficient * j.orifice_width * j.max_spool_stroke * math.sqrt(2 / pl.density)
+        p1, q1 = rec["p1"][:, i], rec["q1"][:, i]
+        ret = (a[:, i] < 0) & (p1 > pl.vapour_pressure) & (p1 < pl.relief_pressure)
+        law = -HEAD_RATIOS[J[i]] * k * -a[:, i] * _f(p1 - pl.tank_pressure, pl.laminar_transition_pressure)
+        err = np.abs(q1[ret] - law[ret]) / np.maximum(np.abs(law[ret]), 1e-9)
+        worst = max(worst, err.max(initial=0.0))
+        n += ret.sum()
+    assert n > 500
     assert worst <= 1e-8
 
 

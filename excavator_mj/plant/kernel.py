@@ -26,7 +26,8 @@ Array layout (float64, C order; the constants' columns are named below):
   port as the meter-in: retracting), spool-lag gain, valve sign; machine: spool wn, zeta, overlap,
   metering table (length, s, a), leakage coefficients, hose volumes; seal friction F_c, F_s, v_s
   (:func:`seal_friction_step`); k_rod_out (KRO, the rod port as the meter-out: extending; = k_rod
-  unless ``rod_meter_out_ratio`` is set); the pilot stage
+  unless ``rod_meter_out_ratio`` is set); the pilot stage; k_head_out (KHO, the head port as the
+  meter-out: retracting; = k unless ``head_meter_out_ratio`` is set)
 * ``simc``  (N, NSIM)     per-simulation constants: dt K, K, P_s, P_t, p_vapour, p_relief,
   dp_tr, sqrt(dp_tr); machine flag, supply and oil constants
 * ``state`` (N, NSTATE [+ RING_ROWS], 3) per-cylinder state: spool, p1, p2, q1, q2, V1, V2,
@@ -71,7 +72,10 @@ PON = KRO + 1
 PHI0 = PON + 1
 VMAX = PHI0 + 9
 DSTEPS = VMAX + 1
-NCYL = DSTEPS + 1
+# the head port's meter-out coefficient k_head_out = k x head_meter_out_ratio (that field 0: = k; the head
+# chamber to tank while the cylinder retracts, e.g. the boom lowering on its overrunning load)
+KHO = DSTEPS + 1
+NCYL = KHO + 1
 # simc columns (the paper's first eight; then the machine circuit's)
 DT_BULK, BULK, PS, PT, PLO, PHI, DP_TR, SQRT_DP_TR = range(8)
 MACHINE, MODE, QMAX, VSUP, TAUP, BAND, MARGIN, CUTOFF, PMAIN, GREL, CLEAK, COMP, CHECK, AIR, NPOLY, PATM, \
@@ -178,7 +182,7 @@ def _paper_cylinder(st, i, c, u, hi, bulk, dt_bulk, ps, pt, plo, phi, dp_tr, sq)
             n1 = orifice(p1, ps, c1 * c[K] * xv, dp_tr, sq)
             n2 = orifice(p2, pt, c2 * c[KRO] * xv, dp_tr, sq)
         else:
-            n1 = orifice(p1, pt, -c1 * c[K] * xv, dp_tr, sq)
+            n1 = orifice(p1, pt, -c1 * c[KHO] * xv, dp_tr, sq)
             n2 = orifice(p2, ps, -c2 * c[KR] * xv, dp_tr, sq)
         q1 = (n1 - p1) / c1
         q2 = (p2 - n2) / c2
@@ -535,10 +539,10 @@ def _circuit_one(s, us, hs, state, cyl, simc, status, out):
             st[Q2, i] = -qin[i]
             if rigid:
                 ci = dt_bulk / st[V1, i]
-                n1 = orifice(p1, pt, -ci * c[K] * a, dp_tr, sq)
+                n1 = orifice(p1, pt, -ci * c[KHO] * a, dp_tr, sq)
                 st[Q1, i] = (n1 - p1) / ci
             else:
-                n1, cs = orifice_soft(p1, pt, -dt * c[K] * a, st[CAP1, i], st[V1, i], c[VH1], bulk, air, npoly, patm,
+                n1, cs = orifice_soft(p1, pt, -dt * c[KHO] * a, st[CAP1, i], st[V1, i], c[VH1], bulk, air, npoly, patm,
                                       khose, dp_tr, sq, False)
                 st[Q1, i] = cs * (n1 - p1) / dt
             p1 = n1
@@ -1105,6 +1109,7 @@ def constants(params, dt: float, valve_sign, *, machine: bool | None = None) -> 
         cyl[i, V01], cyl[i, V02] = j.dead_volume_head, j.dead_volume_rod
         cyl[i, K], cyl[i, KR] = k, k * j.rod_port_ratio
         cyl[i, KRO] = k * (j.rod_meter_out_ratio if j.rod_meter_out_ratio > 0.0 else j.rod_port_ratio)
+        cyl[i, KHO] = k * j.head_meter_out_ratio if j.head_meter_out_ratio > 0.0 else k
         cyl[i, GAIN] = 1.0 - math.exp(-h / j.spool_time_constant)
         cyl[i, SIGN] = 1.0 if valve_sign[i] > 0 else -1.0
         cyl[i, WN], cyl[i, ZETA] = j.spool_natural_frequency, j.spool_damping

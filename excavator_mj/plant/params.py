@@ -104,6 +104,12 @@ class JointParams:
         "(retracting). machine arm: docs/machine.md",
         positive=False, lo=0.0, hi=1.0,
     )
+    head_meter_out_ratio: float = _p(
+        0.0, "-", "0 = the head port's meter-out is its meter-in (paper eq. 1); else the head port's area ratio while the "
+        "head chamber meters out to tank (the cylinder retracting: a separate, restrictive notch, as a boom-down "
+        "spool's). machine boom: docs/machine.md",
+        positive=False, lo=0.0, hi=1.0,
+    )
     spool_time_constant: float = _p(0.05, "s", "assumed: first-order spool lag (calibrated)")
     seal_friction: float = _p(
         1000.0, "N", "assumed: Coulomb seal friction, ~1 % of the stall force A1 P_s (0 = the paper's viscous-only model)",
