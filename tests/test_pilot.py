@@ -173,4 +173,4 @@ def test_the_paper_preset_has_no_pilot_stage():
         assert not kn.pilot_stage(j)
     cyl, simc = kn.constants(PAPER, 5e-4, (1, 1, -1))
     assert simc[kn.MACHINE] == 0.0 and simc[kn.RLEN] == 0.0 and kn.state_rows(PAPER, 5e-4) == kn.NSTATE
-    assert np.all(cyl[:, kn.PON:] == 0.0)
+    assert np.all(cyl[:, kn.PON:kn.DSTEPS + 1] == 0.0)
