@@ -17,6 +17,11 @@ def test_held_out_is_disjoint_from_training_and_inside_its_ranges():
         assert lo[0] <= case[0] <= hi[0], name
 
 
+def test_the_held_out_split_is_its_seeds_draw():
+    assert [tuple(c) for c in ms.draw_held_out()] == list(ms.HELD_OUT.values())
+    assert ms.draw_held_out(ms.HELD_OUT_SEED + 1) != ms.draw_held_out()
+
+
 def test_the_design_file_names_its_training_and_held_out_scenarios():
     text = resolve_control_file(ms.DESIGN).read_text()
     for name, (d, b, a, f, m) in {**ms.TRAINING, **ms.HELD_OUT}.items():

@@ -7,7 +7,8 @@ payload [kg].
 Honest evaluation: nothing is tuned on :data:`HELD_OUT`. Its first look is the result written in
 docs/machine.md and the design file; every later run of it (``reproduce`` prints it each time)
 shows the same numbers and is no new evidence. A design changed after that look makes the split
-training data (T4-T6 were the first held-out split, H1-H3) and needs a new one. ``E`` (the
+training data (T4-T6 were the first held-out split, H1-H3; T7-T9 the second, H4-H6) and needs a
+new one. ``E`` (the
 default load on the path timed to the pumps) was looked at while the earlier designs were made,
 so it is reported beside, not as held-out.
 """
@@ -26,18 +27,39 @@ TRAINING = {
     "T4": (9.5, 4e3, 8e3, 0.7, 150.0),
     "T5": (11.0, 8e3, 4e3, 0.3, 0.0),
     "T6": (10.5, 7e3, 5e3, 0.8, 200.0),
+    # the second held-out split (H4-H6 of commit 0f5c0f2), looked at once with that commit's design and
+    # plant (docs/machine.md; H5 not met); the boom-down notch and the redesign came after: training data
+    "T7": (10.0, 5e3, 7e3, 0.5, 100.0),
+    "T8": (11.5, 3e3, 8e3, 0.9, 250.0),
+    "T9": (9.8, 9e3, 5e3, 0.4, 50.0),
 }
-#: the second held-out split, defined before any design was run on it (2026-12-21), none equal to a
-#: training case, loads, payloads and path durations inside the training ranges (9.5-12 s, 3-9 kN bias
-#: and amplitude, 0.1-1 Hz, 0-300 kg)
+#: the third held-out split, drawn and committed before any design was run on it (2026-12-21, with the
+#: boom-down notch): numpy default_rng(20261221), per case uniform path duration 9.5-12 s, bias and
+#: amplitude 3-9 kN, frequency 0.1-1 Hz, payload 0-300 kg (the training ranges), rounded to 0.1 s,
+#: 0.1 kN, 0.01 Hz and 10 kg
+HELD_OUT_SEED = 20261221
 HELD_OUT = {
-    "H4": (10.0, 5e3, 7e3, 0.5, 100.0),
-    "H5": (11.5, 3e3, 8e3, 0.9, 250.0),
-    "H6": (9.8, 9e3, 5e3, 0.4, 50.0),
+    "H7": (11.6, 4.0e3, 7.6e3, 0.28, 20.0),
+    "H8": (11.4, 7.9e3, 5.0e3, 0.91, 60.0),
+    "H9": (10.7, 5.2e3, 5.0e3, 0.55, 30.0),
 }
 #: the machine's own design and the controllers it is judged with
 DESIGN = "machine.toml"
 KINDS = ("p+ff", "p+ff+dob", "p+ff+hinf-dob")
+
+
+def draw_held_out(seed: int = HELD_OUT_SEED, n: int = 3) -> list[tuple]:
+    """``n`` held-out cases drawn as :data:`HELD_OUT` was (its comment): per case uniform path
+    duration 9.5-12 s, bias and amplitude 3-9 kN, frequency 0.1-1 Hz, payload 0-300 kg, rounded."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        d, b, a, f = rng.uniform(9.5, 12.0), rng.uniform(3.0, 9.0), rng.uniform(3.0, 9.0), rng.uniform(0.1, 1.0)
+        m = rng.uniform(0.0, 300.0)
+        out.append((round(d, 1), round(b, 1) * 1e3, round(a, 1) * 1e3, round(f, 2), round(m / 10.0) * 10.0))
+    return out
 
 
 def split_scenario(case: tuple, base: dict | None = None) -> dict:
