@@ -41,7 +41,7 @@ from . import kernel as kn
 from .hydraulics import HydraulicCylinders
 from .params import Params, check_pilot_delay, default_params
 from .record import COLUMNS, Record
-from .sim import NOISE_CHUNK, Sensors, Simulator, check_step_count, run_meta
+from .sim import NOISE_CHUNK, NOISE_STREAM, Sensors, Simulator, check_step_count, run_meta
 
 FINISHED = bl.FINISHED  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
@@ -167,6 +167,78 @@ class BatchSimulator:
                 raise
             finally:
                 pool.shutdown(wait=True)
+        for ids, out in done:
+            for i, r in zip(ids, out):
+                results[i] = r
+        return results
+
+    def run_vectorized(self, factory, duration, *, q0=None, loads=None, meta=None, fields=None,
+                       abandon: threading.Event | None = None, name: str = "controller") -> list[BatchResult]:
+        """Every plant under a vectorised controller (docs/interfaces.md, "The vectorised
+        controller"), one per shard: ``factory(ids)`` returns the controller of the simulations
+        ``ids`` (a shard, in order), an object with ``period`` and ``reset`` / ``step`` on arrays
+        of its n plants; ``step(t, q, qd, p1, p2) -> (n, 3)`` is called once per control period
+        for the whole shard, the compiled step loop in between (:class:`BatchSession`). A
+        shard's members share their time t [s] (a float). A step that raises stops the shard's
+        running members as diverged, one whose row of commands is not finite stops that member,
+        each saying at which step and time. Arguments and result as :meth:`run`'s."""
+        n = self.n
+        durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(durations)) or np.any(durations <= 0):
+            raise UserError("duration: must be positive numbers of seconds")
+        steps = np.rint(durations / self.dt).astype(np.int64)
+        q0 = np.array([s.home_q for s in self.sims]) if q0 is None else np.array(q0, dtype=float).reshape(n, 3)
+        loads = list(loads) if loads is not None else [None] * n
+        metas = list(meta) if meta is not None else [None] * n
+        abandon = abandon if abandon is not None else threading.Event()
+        results: list[BatchResult | None] = [None] * n
+
+        def run_shard(ids):
+            ctl = factory(list(ids))
+            period = check_vectorized(ctl, name)
+            ses = BatchSession(self, period, durations[ids], ids=ids, q0=q0[ids], loads=[loads[i] for i in ids],
+                               fields=fields, meta=[metas[i] for i in ids])
+            sensed = ses.start()
+            rs = ses.reset_sensed
+            try:
+                ctl.reset(0.0, rs[:, 0:3].copy(), rs[:, 3:6].copy(), rs[:, 6:9].copy(), rs[:, 9:12].copy())
+            except Exception as exc:  # noqa: BLE001 - the user's reset: one line
+                raise UserError(f"{name}: reset raised {type(exc).__name__}: {exc}") from None
+            k = 0
+            while ses.running.any():
+                if abandon.is_set():
+                    raise _Abandoned
+                t = k * ses.ratio * ses.dt  # Simulator.run's i * dt
+                k += 1
+                try:
+                    out = ctl.step(t, sensed[:, 0:3].copy(), sensed[:, 3:6].copy(), sensed[:, 6:9].copy(),
+                                   sensed[:, 9:12].copy())
+                    u = np.asarray(out, dtype=float)
+                    if u.shape != (ses.n, 3):
+                        raise ValueError(f"returned shape {u.shape}, expected ({ses.n}, 3) valve commands")
+                except Exception as exc:  # noqa: BLE001 - the user's step stops the shard's runs, kept
+                    ses.stop(range(ses.n), f"{name} step {k} (t = {t:.4f} s) raised {type(exc).__name__}: {exc}")
+                    break
+                bad = ~np.all(np.isfinite(u), axis=1) & ses.running
+                if bad.any():
+                    ses.stop(np.flatnonzero(bad), f"{name} step {k} (t = {t:.4f} s) returned commands that are not "
+                                                   "3 finite valve commands")
+                    u = np.where(np.isfinite(u), u, 0.0)
+                sensed = ses.advance(u, _rows(getattr(ctl, "ref", None), ses.n),
+                                     _rows(getattr(ctl, "dhat", None), ses.n))
+            return ids, ses.results()
+
+        shards = self.shards(steps)
+        workers = min(self.nthread or os.cpu_count() or 1, len(shards))
+        if workers <= 1:
+            done = [run_shard(ids) for ids in shards]
+        else:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                try:
+                    done = [f.result() for f in [pool.submit(run_shard, ids) for ids in shards]]
+                except BaseException:
+                    abandon.set()
+                    raise
         for ids, out in done:
             for i, r in zip(ids, out):
                 results[i] = r
@@ -483,3 +555,337 @@ def _with_payload(base: Simulator, params: Params) -> Simulator:
     sim.model, sim.data, sim.params = m, d, params
     sim.hydraulics = None  # the batch keeps the hydraulic state itself
     return sim
+
+
+# -- stopping at control instants: a user's controller or an agent between the segments ---------
+class BatchSession:
+    """Members ``ids`` of a batch stopped at every control instant (issue 19): :meth:`start`
+    brings them to t = 0 and returns what the sensors give; :meth:`advance` applies one valve
+    command per member for one control period ``period`` (the compiled step loop in between,
+    ``batch_loop.run_segment``: no Python per MuJoCo step) and returns the next sample; the
+    record goes on as in a batch run. The same kernels in the same order as ``Simulator.run``
+    with a controller of this period, so a member's record is its single run's.
+
+    ``duration`` [s] (one per member or one for all): a member finishes after its last step
+    (``steps = round(duration / dt)``), as a single run does; ``period`` a multiple of ``dt``.
+    ``loads``: None or objects with ``tabulate(times)`` (``HarmonicLoad``). ``fields``: the
+    record fields to keep (None: all; an empty tuple: no record). ``controllers``: None, or one
+    of our stacked controllers per member (``make_controller``, all of one period dividing
+    ``period``): then each member runs it at its own rate inside the loop and the command given
+    to :meth:`advance` is a residual added to its saturated output (the valve gets
+    sat(u + residual), the observers see that command).
+
+    After :meth:`start` / :meth:`advance`: ``sensed`` (n, 12) q, q̇, p1, p2 of the last sample
+    (rad, rad/s, Pa; what a controller sees: the sensors' delay, encoder and seeded noise of
+    each member's ``[sensors]``), ``reset_sensed`` (n, 12) the sample before t = 0 (what a
+    controller's ``reset`` sees), ``tip`` (n, 2) the true tip x, z [m] at the pause, ``time``
+    (n,) each member's time [s], ``status`` (n,) 0 running, ``FINISHED``, or the kernel's code.
+    :meth:`restart` starts some members again from t = 0 (a new episode; others run on)."""
+
+    def __init__(self, batch: "BatchSimulator", period: float, duration, *, ids=None, q0=None, loads=None,
+                 controllers=None, fields=None, meta=None):
+        self.batch = batch
+        self.ids = list(range(batch.n)) if ids is None else [int(i) for i in ids]
+        n = self.n = len(self.ids)
+        dt = self.dt = batch.dt
+        self.ratio = int(round(float(period) / dt))
+        if self.ratio < 1 or abs(self.ratio * dt - float(period)) > 1e-9:
+            raise UserError(f"period: {period} s must be a multiple of the step {dt} s")
+        self.period = self.ratio * dt
+        durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(durations)) or np.any(durations <= 0):
+            raise UserError("duration: must be positive numbers of seconds")
+        self.durations = durations
+        self.end_step = np.rint(durations / dt).astype(np.int64)
+        for k, d in zip(self.end_step, durations):
+            check_step_count(int(k), dt, float(d))
+        nmax = int(self.end_step.max())
+        self.sims = [batch.sims[i] for i in self.ids]
+        self.params = [batch.params[i] for i in self.ids]
+        self.q0 = (np.array([s.home_q for s in self.sims]) if q0 is None
+                   else np.array(q0, dtype=float).reshape(n, 3))
+        self.loads = list(loads) if loads is not None else [None] * n
+        self.controllers = list(controllers) if controllers is not None else None
+        self.metas = list(meta) if meta is not None else [None] * n
+        for name, seq in (("loads", self.loads), ("meta", self.metas), ("controllers", self.controllers)):
+            if seq is not None and len(seq) != n:
+                raise UserError(f"batch: {name} must have one entry per simulation ({n}), got {len(seq)}")
+        params = self.params
+        self.state = np.zeros((n, max(kn.state_rows(p, dt) for p in params), 3))
+        self.cyl = np.zeros((n, 3, kn.NCYL))
+        self.simc = np.zeros((n, kn.NSIM))
+        sensors = Sensors(params, np.zeros((n, kn.NMEAS)))
+        self.sens, self.hist, self.delayed = sensors.sens, sensors.hist, sensors.delayed
+        self.noisy = sensors.noisy
+        # noise: each member's whole stream for its longest episode (72 bytes per sample), its own cursor
+        dob = 1
+        self.residual = self.controllers is not None
+        if self.residual:
+            periods = {float(c.period) for c in self.controllers}
+            if len(periods) != 1:
+                raise UserError(f"batch: every controller needs the same period, got {sorted(periods)}")
+            dob = int(round(periods.pop() / dt))
+            if dob < 1 or self.ratio % dob:
+                raise UserError(f"period: {self.period} s must be a multiple of the controllers' period {dob * dt} s")
+        self.dob_ratio = dob
+        self.noise_rows = nmax // dob + 2
+        self.noise_tab = np.zeros((n, self.noise_rows if self.noisy else 1, 9))
+        self.noise_cur = np.zeros(n, dtype=np.int64)
+        self.noise1 = np.zeros((n, 1, 9))
+        self.sensed = np.full((n, kn.NMEAS), math.nan)
+        self.reset_sensed = np.full((n, kn.NMEAS), math.nan)
+        # the tip loads, tabulated per member over its whole episode
+        self.tables = np.zeros((n, nmax + 1, 2))
+        self.any_load = any(ld is not None for ld in self.loads)
+        # our controllers (residual mode), stacked as in BatchSimulator._run_group
+        ctls = self.controllers or []
+        nx = max([c.nx for c in ctls] + [0])
+        self.nx, self.iq, self.iu, self.ione = nx, nx, nx + 13, nx + 12
+        self.H = np.zeros((n, 6, nx + 13))
+        self.G = np.zeros((n, nx, nx + 16))
+        self.z = np.zeros((n, nx + 16))
+        self.ctl_out, self.xnext = np.zeros((n, 6)), np.zeros((n, max(nx, 1)))
+        self.comp = np.zeros((n, 3, kn.COMP_WIDTH))
+        refs, self.ref_of = [], np.zeros(n, dtype=np.int64)
+        self.ref_period, self.ref_end = np.ones(n), np.full(n, np.inf)
+        self.ref_last, self.hold_row = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        for k, c in enumerate(ctls):
+            if c._table is None:
+                raise UserError("batch: controllers need a tabulated reference (a JointReference)")
+            self.ref_of[k] = len(refs)
+            refs.append(c._table)
+            self.ref_period[k], self.ref_end[k], self.ref_last[k] = c._tab_period, c._tab_end, c._tab_last
+            self.hold_row[k] = len(c._table) - 1
+        self.ref_tab = np.zeros((max(len(refs), 1), max([len(r) for r in refs] + [1]), 9))
+        for r, tab in enumerate(refs):
+            self.ref_tab[r, : len(tab)] = tab
+        self.resid = np.zeros((n, 3))
+        self.tl = np.zeros(n)
+        # the stepping state
+        self.status = np.zeros(n, dtype=np.int64)
+        self.local = np.zeros(n, dtype=np.int64)
+        self.fail_step = np.full(n, -1, dtype=np.int64)
+        self.rows = np.zeros(n, dtype=np.int64)
+        self.active = np.zeros(n, dtype=np.bool_)
+        self.fresh = np.zeros(n, dtype=np.bool_)
+        self.g = 0  # the global step (the sensors' delay rings)
+        self.errors: list[str | None] = [None] * n
+        self._qpos, self._qvel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._ten_len, self._ten_vel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._tip, self._com = np.zeros((n, 3)), np.zeros((n, 3))
+        self.xfrc, self.fext, self.forces = np.zeros((n, 6)), np.zeros((n, 2)), np.zeros((n, 3))
+        self.cmd = np.zeros((n, 3))
+        self.ref = np.full((n, 3), math.nan)
+        self.dhat = np.full((n, 3), math.nan)
+        self.damping = np.array([[p.plant.viscous_friction] * 3 for p in params])
+        self.friction = any(kn.stribeck(p) for p in params)
+        # the record: a block (n, steps + 1, kept columns), each member's rows from 0 at its (re)start
+        if fields is not None and len(fields) == 0:
+            self.recording, self.layout = False, []
+            self.keep, self.tcol = np.zeros(0, dtype=np.int64), -1
+            self.rec = np.zeros((n, 1, 1))
+        else:
+            idx, self.layout = record_columns([name for name, _ in COLUMNS] if fields is None else fields)
+            self.recording = True
+            self.keep = np.asarray(idx, dtype=np.int64)
+            self.tcol = idx.index(0) if 0 in idx else -1  # column 0 is t
+            self.rec = RECORD_BLOCKS.take((n, nmax + 1, len(idx)))
+        self.rec_row = np.zeros((n, 1, kn.WIDTH))
+        self.datas = [mujoco.MjData(s.model) for s in self.sims]
+        self.mptr = np.array([s.model._address for s in self.sims], dtype=np.int64)
+        self.dptr = np.array([d._address for d in self.datas], dtype=np.int64)
+        self.ad = bl.addresses(self.datas, [s.info.tip_site for s in self.sims], [s.info.bucket_body for s in self.sims],
+                               [s.info.joint_qpos[0] for s in self.sims], [s.info.joint_dof[0] for s in self.sims])
+
+    # -- members at t = 0 --------------------------------------------------------------------
+    def _init_member(self, k: int, q0=None, load=None) -> None:
+        """Member k at rest at its start pose (``q0``, ``load``: new ones for a restart), as
+        ``Simulator.run`` starts: holding pressures against gravity and the load at t = 0."""
+        sim, p, dt = self.sims[k], self.params[k], self.dt
+        if q0 is not None:
+            self.q0[k] = np.asarray(q0, dtype=float).reshape(3)
+        if load is not None:
+            self.loads[k] = load
+        q0, load, steps = self.q0[k], self.loads[k], int(self.end_step[k])
+        sim.check_pose(q0)
+        check_pilot_delay(p, float(self.durations[k]))
+        self.tables[k] = 0.0
+        if load is not None:
+            tab = np.asarray(load.tabulate(np.arange(steps + 1) * dt), dtype=float)
+            if tab.shape != (steps + 1, 2) or not np.all(np.isfinite(tab)):
+                raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
+            self.tables[k, : steps + 1] = tab
+            self.any_load = True
+        hold, preload = sim.start_loads(q0, self.tables[k, 0] if load is not None else (0.0, 0.0))
+        sim.set_state(q0)
+        full_q0 = sim.data.qpos.copy()
+        h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
+        hyd = HydraulicCylinders(p, dt, sim.valve_sign)
+        try:
+            hyd.reset(h0, hold.tolist())
+        except ValueError as exc:
+            raise UserError(f"simulation {self.ids[k]}: initial pose: the cylinders cannot hold it ({exc})") from None
+        self.state[k] = 0.0
+        self.state[k, : hyd.state.shape[1]] = hyd.state[0]
+        self.cyl[k], self.simc[k] = hyd.cyl[0], hyd.simc[0]
+        d = self.datas[k]
+        mujoco.mj_resetData(sim.model, d)
+        d.qpos[:] = full_q0
+        if preload is not None:
+            d.qfrc_applied[:] = preload
+        # the sensors: the ring full of the rest state, the noise stream from its start
+        rest = np.concatenate([q0, np.zeros(3), self.state[k, kn.P1], self.state[k, kn.P2]])
+        self.hist[k] = rest
+        if self.noisy:
+            self.noise_tab[k] = 0.0
+            if p.sensors.angle_noise > 0.0 or p.sensors.pressure_noise > 0.0:
+                np.random.default_rng([p.sensors.seed, *NOISE_STREAM]).standard_normal(out=self.noise_tab[k])
+        self.noise_cur[k] = 0
+        # the sample before t = 0 (what reset sees: Simulator.run's first sensors_step, noise row 0)
+        one = np.zeros(1, dtype=np.int64)
+        out = np.full((1, kn.NMEAS), math.nan)
+        kn.sensors_step(0, 0, True, q0[None].copy(), np.zeros((1, 3)), self.state[k:k + 1], self.hist[k:k + 1].copy(),
+                        self.sens[k:k + 1], self.noise_tab[k:k + 1], out, one, np.ones(1, dtype=np.bool_))
+        self.reset_sensed[k] = out[0]
+        self.status[k], self.local[k], self.fail_step[k], self.rows[k] = 0, 0, -1, 0
+        self.errors[k] = None
+        self.cmd[k], self.resid[k] = 0.0, 0.0
+        self.ref[k], self.dhat[k] = math.nan, math.nan
+        if self.residual:
+            c = self.controllers[k]
+            qs0 = out[0, :3].copy()
+            c.reset(0.0, qs0)
+            Hk, Gk, Hq0, Gq0 = c.padded(self.nx)
+            Hk[:, self.ione] = Hq0 @ qs0
+            Gk[:, self.ione] = Gq0 @ qs0
+            self.H[k], self.G[k] = Hk, Gk
+            self.z[k] = 0.0
+            self.z[k, self.ione] = 1.0
+            if hasattr(c, "compensation"):
+                self.comp[k] = c.compensation(p, sim)
+        self.fresh[k] = True
+
+    def start(self) -> np.ndarray:
+        """Every member at t = 0: returns ``sensed`` (the sample of step 0)."""
+        jit_cache.first_run()
+        with _SETUP_LOCK:
+            for k in range(self.n):
+                self._init_member(k)
+        return self._segment(0)
+
+    def restart(self, members, q0=None, loads=None) -> np.ndarray:
+        """Members ``members`` (indices into this session) from t = 0 again (new start poses
+        ``q0`` (len, 3) and loads if given), the others left where they are; their record starts
+        over. Returns ``sensed``."""
+        members = [int(k) for k in members]
+        with _SETUP_LOCK:
+            for j, k in enumerate(members):
+                self._init_member(k, None if q0 is None else q0[j], None if loads is None else loads[j])
+        return self._segment(0)
+
+    # -- one control period --------------------------------------------------------------------
+    def advance(self, commands, ref=None, dhat=None) -> np.ndarray:
+        """Apply ``commands`` (n, 3) (valve commands in [-1, 1]; residuals in the residual mode)
+        to every running member over one control period; returns ``sensed`` at the next control
+        instant. ``ref`` / ``dhat`` (n, 3), optional: recorded beside the command (a
+        controller's reference angles and load estimates; NaN otherwise)."""
+        u = np.asarray(commands, dtype=float)
+        if u.shape != (self.n, 3):
+            raise UserError(f"commands: expected ({self.n}, 3) valve commands, got {u.shape}")
+        if self.residual:
+            self.resid[:] = u
+        else:
+            self.cmd[:] = u
+            self.ref[:] = math.nan if ref is None else ref
+            self.dhat[:] = math.nan if dhat is None else dhat
+        return self._segment(self.ratio)
+
+    def _segment(self, nsteps: int) -> np.ndarray:
+        before = self.status == 0
+        bl.run_segment(self.g, nsteps, self.dt, self.end_step, self.local, self.mptr, self.dptr, self.ad,
+                       self.fail_step, self.rows, self.status, self.active, self.fresh, self.delayed, self._qpos,
+                       self._qvel, self.state, self.hist, self.sens, self.noisy, self.noise_tab, self.noise_cur,
+                       self.noise1, self.sensed, self.residual, self.dob_ratio, self.tl, self.z, self.iq, self.ref_tab,
+                       self.ref_of, self.ref_period, self.ref_last, self.ref_end, self.hold_row, self.H, self.G,
+                       self.ctl_out, self.xnext, self.nx, self.iu, self.comp, self.resid, self.cmd, self.ref, self.dhat,
+                       self._ten_len, self._ten_vel, self.cyl, self.simc, self.forces, self.friction, self.any_load,
+                       self.tables, self.fext, self._tip, self._com, self.xfrc, self.rec_row, self.damping,
+                       self.recording, self.rec, self.keep, self.tcol)
+        self.g += nsteps
+        self.local[before & (self.status == 0)] += nsteps
+        return self.sensed
+
+    def stop(self, members, message: str) -> None:
+        """Stop running members (e.g. their controller failed): the run ends there, as diverged
+        with ``message``, the record kept up to the last step."""
+        for k in members:
+            if self.status[k] == 0:
+                self.status[k] = kn.CALLBACK
+                self.fail_step[k] = self.local[k]
+                self.errors[k] = message
+
+    # -- what the members give ---------------------------------------------------------------
+    @property
+    def tip(self) -> np.ndarray:
+        """(n, 2) the true tip x, z [m] at the pause (the state of ``sensed``'s step)."""
+        return self._tip[:, [0, 2]]
+
+    @property
+    def time(self) -> np.ndarray:
+        """(n,) each member's time [s] at the pause."""
+        return self.local * self.dt
+
+    @property
+    def running(self) -> np.ndarray:
+        return self.status == 0
+
+    def error(self, k: int) -> str | None:
+        """Member k's stop (None while it runs or once it finished)."""
+        if self.errors[k]:
+            return self.errors[k]
+        if self.fail_step[k] >= 0 and self.status[k] != FINISHED:
+            t = self.fail_step[k] * self.dt
+            code = int(self.status[k])
+            return (f"MuJoCo reported an unstable state at t = {t:.3f} s" if code == kn.UNSTABLE else
+                    f"hydraulics left the physical envelope at t = {t:.3f} s ({kn.status_message(code)})")
+        return None
+
+    def record(self, k: int, copy: bool = False) -> Record:
+        """Member k's record of its current episode so far (views of the session's block unless
+        ``copy``: a restart writes over them)."""
+        c = self.controllers[k] if self.controllers is not None else None
+        m = run_meta(self.params[k], self.dt, self.q0[k], self.sims[k].valve_sign, c,
+                     {"batch_index": int(self.ids[k]), **(self.metas[k] or {})})
+        block = self.rec[k, : self.rows[k]]
+        record = Record.from_block(block.copy() if copy else block, self.layout, m)
+        if self.error(k):
+            record.meta["status"] = self.error(k)
+        return record
+
+    def results(self) -> list[BatchResult]:
+        """Every member's :class:`BatchResult` (record and error), as ``BatchSimulator.run``'s."""
+        return [BatchResult(self.record(k), self.error(k)) for k in range(self.n)]
+
+
+def check_vectorized(ctl, name: str = "controller") -> float:
+    """A vectorised controller's protocol (``period``, ``reset``, ``step``), or a UserError naming
+    what is missing; returns its period [s]."""
+    for method in ("reset", "step"):
+        if not callable(getattr(ctl, method, None)):
+            raise UserError(f"{name}: has no {method}() method (the vectorised protocol: vectorized, period, "
+                            "reset, step; docs/interfaces.md)")
+    period = getattr(ctl, "period", None)
+    if isinstance(period, bool) or not isinstance(period, (int, float)) or not (math.isfinite(period) and period > 0):
+        raise UserError(f"{name}: period must be a positive number of seconds, got {period!r}")
+    return float(period)
+
+
+def _rows(value, n: int):
+    """A vectorised controller's optional ``ref`` / ``dhat``: (n, 3) numbers, else None (NaN)."""
+    if value is None:
+        return None
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return v if v.shape == (n, 3) else None

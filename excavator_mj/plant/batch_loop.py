@@ -202,3 +202,178 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
         if running == 0:
             return 0
     return running
+
+
+# -- stopping at control instants (issue 19: a user's controller or agent between the segments) --
+@numba.njit(**kn._JIT)
+def _sample(i, qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, status, active):
+    """The sensors' sample of step ``i`` for the members with ``active`` set (each its own next
+    noise row ``noise_tab[s, noise_cur[s]]``: members of a session may be at different samples)."""
+    if noisy:
+        for s in range(status.shape[0]):
+            if active[s] and status[s] == 0:
+                c = min(noise_cur[s], noise_tab.shape[1] - 1)
+                for k in range(9):
+                    noise1[s, 0, k] = noise_tab[s, c, k]
+                noise_cur[s] += 1
+    kn.sensors_step(i, 0, True, qpos, qvel, state, hist, sens, noise1, sensed, status, active)
+
+
+@numba.njit(**kn._JIT)
+def _residual_control(tl, z, iq, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, out, xnext,
+                      nx, iu, status, comp, resid, cmd, ref, dhat):
+    """Our stacked controllers (``kernel.linear_step``'s arithmetic, each member at its own time
+    ``tl[s]``) with a residual ``resid`` (N, 3) added to their saturated command v: the valve gets
+    sat(v + resid) (through the same compensation), and the observers see that command, the one
+    applied, so they do not take the residual for a disturbance. With ``resid`` zero the numbers
+    are linear_step's bit for bit (sat(v + 0) = v)."""
+    n = z.shape[0]
+    nin = H.shape[2]
+    for s in range(n):
+        if status[s] != 0:
+            continue
+        t = tl[s]
+        for c in range(3):
+            z[s, iq + c] = sensed[s, c]
+        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
+        if t > ref_end[s]:
+            k = hold_row[s]
+        for c in range(9):
+            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
+        for r in range(6):
+            acc = 0.0
+            for j in range(nin):
+                acc += H[s, r, j] * z[s, j]
+            out[s, r] = acc
+        for r in range(3):
+            v = out[s, r]
+            v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+            v = v + resid[s, r]
+            v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+            w = v
+            if comp[s, r, kn.LINK0] > 0.0:
+                sc = kn.link_scale(z[s, nx + r], comp[s, r])
+                w = v * sc
+                w = 1.0 if w > 1.0 else (-1.0 if w < -1.0 else w)
+                v = w / sc
+            z[s, iu + r] = v
+            cmd[s, r] = kn.valve_inverse(w, comp[s, r]) if comp[s, r, 0] > 0.0 else w
+            ref[s, r] = z[s, iq + 3 + r]
+            dhat[s, r] = out[s, 3 + r]
+        if nx:
+            for r in range(nx):
+                acc = 0.0
+                for j in range(nin + 3):
+                    acc += G[s, r, j] * z[s, j]
+                xnext[s, r] = acc
+            for r in range(nx):
+                z[s, r] = xnext[s, r]
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows, status, active, fresh, delayed,
+                qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, residual, dob_ratio, tl,
+                z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, comp,
+                resid, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, fext, tip,
+                com, xfrc, rec_row, damping, recording, rec, keep, tcol):
+    """One control period of a session (``batch.BatchSession``): from the pause at global step
+    ``g0`` (every running member after its ``mj_step1`` and sensor sample of that step, waiting
+    for its command) through ``nsteps`` steps to the next pause at ``g0 + nsteps``, where the
+    sensors are sampled again (``sensed``) and the loop returns. ``nsteps = 0`` only brings the
+    members with ``fresh`` set to their first pause (``mj_step1`` and the sample of their step 0).
+
+    Members keep their own step count: member s is at its step ``local[s]`` (the record's row,
+    the load table's ``tables[s, local]``, its time; ``global`` steps only index the sensors'
+    delay rings), so one member may start a new episode while the others run on. Per step, in
+    the order of ``Simulator.run`` (the same kernels as ``kernel.batch_step``): ``mj_step1``,
+    sensors, the command (the caller's ``cmd``, held over the period; with ``residual``, our
+    stacked controllers every ``dob_ratio`` steps plus the caller's ``resid``:
+    :func:`_residual_control`), hydraulics, seal friction, tip load, the record row (with
+    ``recording``: the ``keep`` columns of a scratch row into ``rec[s, local]``, the time
+    column ``tcol`` the member's own), ``mj_step2``. A member finishes after its step
+    ``end_step[s]`` (FINISHED, its rows ``end_step + 1``); one stopped by the kernels or by
+    MuJoCo gets ``fail_step`` (its own step) as in :func:`run_steps`. Returns the number of
+    members still running."""
+    n = status.shape[0]
+    running = 0
+    for j in range(nsteps + 1):
+        i = g0 + j
+        first = j == 0
+        for s in range(n):
+            if status[s] == 0 and (fresh[s] or not first):
+                _mj_step1(mptr[s], dptr[s])
+        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load)
+        if first:
+            for s in range(n):
+                active[s] = fresh[s]
+                fresh[s] = False
+            _sample(i, qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, status, active)
+        elif j == nsteps or (residual and j % dob_ratio == 0):
+            for s in range(n):
+                active[s] = True
+            _sample(i, qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, status, active)
+        elif delayed:
+            kn.sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise1, sensed, status, active)
+        if j == nsteps:
+            break
+        if residual and j % dob_ratio == 0:
+            for s in range(n):
+                tl[s] = (local[s] + j) * dt
+            _residual_control(tl, z, iq, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G,
+                              ctl_out, xnext, nx, iu, status, comp, resid, cmd, ref, dhat)
+        kn.hydraulics_step(cmd, ten_len, state, cyl, simc, status, forces)
+        if friction:
+            kn.seal_friction_step(ten_vel, cyl, status, forces)
+        if any_load:
+            for s in range(n):
+                if status[s] == 0:
+                    li = min(local[s] + j, tables.shape[1] - 1)
+                    fext[s, 0] = tables[s, li, 0]
+                    fext[s, 1] = tables[s, li, 1]
+            kn.apply_tip_force(fext, tip, com, xfrc)
+        if recording:
+            kn.record_rows(rec_row, 0, 0.0, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
+                           status, sensed)
+            for s in range(n):
+                if status[s] != 0:
+                    continue
+                r = rec[s, local[s] + j]
+                for c in range(keep.shape[0]):
+                    r[c] = rec_row[s, 0, keep[c]]
+                if tcol >= 0:
+                    r[tcol] = (local[s] + j) * dt
+        running = 0
+        for s in range(n):
+            st = status[s]
+            if st == FINISHED:
+                continue
+            li = local[s] + j
+            if st != 0:
+                if fail_step[s] < 0:
+                    fail_step[s] = li
+                    rows[s] = li
+                continue
+            if li == end_step[s]:
+                status[s] = FINISHED
+                rows[s] = li + 1
+                continue
+            rows[s] = li + 1
+            c = _f64(ad[s, AD_CTRL])
+            for k in range(3):
+                c[k] = forces[s, k]
+            if any_load:
+                x = _f64(ad[s, AD_XFRC])
+                for k in range(6):
+                    x[k] = xfrc[s, k]
+            _mj_step2(mptr[s], dptr[s])
+            if _unstable(ad, s):
+                status[s] = kn.UNSTABLE
+                fail_step[s] = li
+                continue
+            running += 1
+    running = 0
+    for s in range(n):
+        if status[s] == 0:
+            running += 1
+    return running

@@ -23,16 +23,17 @@ from typing import Sequence
 import numpy as np
 
 from .. import JOINTS
+from ..errors import UserError
 from ..plant.batch import BatchSimulator
 from ..synthesis.controllers import make_controller
 from ..synthesis.design import load_design
 from ..task.metrics import METRIC_FIELDS, add_tipping_margin, metrics
-from ..task.runner import TaskRun, build_load, build_reference, run_task
+from ..task.runner import USER_KIND, USER_REFERENCE_PERIOD, TaskRun, build_load, build_reference, run_task
 from ..task.scenario import default_design, scenario_params
 
 
 def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: int = 0, chunk: int = 32,
-              keep_records: bool = True, progress=None) -> list[TaskRun]:
+              keep_records: bool = True, progress=None, controller=None, label: str | None = None) -> list[TaskRun]:
     """Run every ``(scenario, kind, design)`` case (kind/design None: the scenario's) on the
     batch engine, ``chunk`` simulations at a time (memory: about 350 bytes per step and
     simulation). ``progress(done, total)`` is called after each chunk, in order. With
@@ -43,7 +44,21 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
     measuring its runs while the others step theirs (the stepping leaves the GIL free); the
     cases are split into equal chunks, a multiple of the thread count of them, so no thread
     runs alone at the end. One chunk: its simulations are shared out over the threads instead
-    (``BatchSimulator.shards``). The results do not depend on the split (tests/test_batch.py)."""
+    (``BatchSimulator.shards``). The results do not depend on the split (tests/test_batch.py).
+
+    ``controller``: a user's controller for every case (cases may then be bare scenarios; kind
+    and design are ignored), named ``label``. A vectorised one (``vectorized = True``, a factory
+    ``factory(references)`` of the shard's ``JointReference`` list, docs/interfaces.md) runs on
+    the batch engine, one ``step`` per control period for a whole shard
+    (``BatchSimulator.run_vectorized``); any other goes case by case as a case
+    ``(scenario, controller, name)`` does."""
+    if controller is not None:
+        scns = [c if isinstance(c, dict) else c[0] for c in cases]
+        name = label or getattr(controller, "__name__", None) or type(controller).__name__
+        if not getattr(controller, "vectorized", False):
+            return run_tasks([(scn, controller, name) for scn in scns], nthread=nthread, chunk=chunk,
+                             keep_records=keep_records, progress=progress)
+        return _run_vectorized(scns, controller, name, nthread, chunk, keep_records, progress)
     user = [i for i, (_, kind, _) in enumerate(cases) if kind is not None and not isinstance(kind, str)]
     if user:
         ours = [i for i in range(len(cases)) if i not in set(user)]
@@ -94,6 +109,44 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
         raise
     finally:
         pool.shutdown(wait=True)
+    return out
+
+
+def _run_vectorized(scns, factory, name, nthread, chunk, keep_records, progress) -> list[TaskRun]:
+    """``run_tasks`` with a vectorised controller: chunk by chunk, each on one batch whose shards
+    (on ``nthread`` threads) each get one controller, ``factory(references)``."""
+    kind, label = USER_KIND, f"{USER_KIND} ({name})"
+    out: list[TaskRun] = []
+    for lo in range(0, len(scns), max(1, int(chunk))):
+        part = scns[lo:lo + max(1, int(chunk))]
+        params = [scenario_params(scn) for scn in part]
+        batch = BatchSimulator(params, nthread=nthread)
+        refs = [build_reference(scn, batch.sims[k], USER_REFERENCE_PERIOD) for k, scn in enumerate(part)]
+        loads = [build_load(scn, refs[k], batch.sims[k].dt) for k, scn in enumerate(part)]
+        metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": label,
+                  "design": name, "reference": r.description} for scn, r in zip(part, refs)]
+
+        def make(ids):
+            try:
+                return factory([refs[i] for i in ids])
+            except UserError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - the user's factory: one line, not a traceback
+                raise UserError(f"controller {name}: the factory raised {type(exc).__name__}: {exc}") from None
+
+        t0 = time.perf_counter()
+        results = batch.run_vectorized(make, [r.duration for r in refs], q0=[r.theta[0] for r in refs], loads=loads,
+                                       meta=metas, fields=None if keep_records else METRIC_FIELDS,
+                                       name=f"controller {name}")
+        wall = (time.perf_counter() - t0) / len(part)
+        for k, (res, meta) in enumerate(zip(results, metas)):
+            m = metrics(res.record, refs[k], kind=kind, design=name, wall_time=wall, scenario=meta["scenario"])
+            add_tipping_margin(m, res.record, batch.sims[k])
+            if res.error:
+                m["error"] = res.error
+            out.append(TaskRun(label, kind, name, res.record if keep_records else None, refs[k], m, res.error))
+        if progress is not None:
+            progress(len(out), len(scns))
     return out
 
 
