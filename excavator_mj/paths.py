@@ -1,4 +1,4 @@
-"""Where the shipped data lives: ``models/`` and ``control/``.
+"""Where the shipped data lives: ``models/``, ``control/``, ``scenarios/`` and ``suite/``.
 
 In a source checkout (or an editable install) they sit at the repository root; in a wheel
 they are packaged under ``excavator_mj/_data/``.
@@ -32,6 +32,11 @@ def control_dir() -> Path:
 
 def scenarios_dir() -> Path:
     return _data_dir("scenarios")
+
+
+def suite_dir() -> Path:
+    """The benchmark suite's task files (``suite/*.toml``, docs/benchmark.md)."""
+    return _data_dir("suite")
 
 
 def resolve_control_file(name: str | Path) -> Path:

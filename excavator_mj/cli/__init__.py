@@ -31,6 +31,7 @@ COMMANDS = {
     "identify": ("excavator_mj.cli.identify", "identify each joint: double-step experiments, ARX, 2nd-order models -> control/identified.toml"),
     "design": ("excavator_mj.cli.design", "synthesise the H-infinity DOBs of a design and report gamma, J, robustness"),
     "sweep": ("excavator_mj.cli.sweep", "many task runs over a grid / Monte-Carlo draws of any key, on the batch engine (local or Dask)"),
+    "evaluate": ("excavator_mj.cli.evaluate", "score a controller (a kind or module:factory) on a benchmark task's test split beside the baselines"),
     "spec": ("excavator_mj.cli.spec", "the machine's spec sheet from the model: working range, ISO 6015 digging forces, flow, power"),
     "reproduce": ("excavator_mj.cli.reproduce", "the main job: identify, design, run the paper's task with every controller, write figures and report"),
 }

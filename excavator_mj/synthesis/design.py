@@ -25,7 +25,7 @@ __all__ = ["JointDesign", "Design", "load_design", "parse_design", "tf_from_tabl
 
 MAX_RATE_HZ = 1e5  # controller rate [Hz]: the reference and the loop are tabulated at this rate
 _TOP_KEYS = {"name", "description", "rate_hz", "gamma_margin", "plants", "deadband_compensation", "valve_compensation",
-             "link_gain", "weights",
+             "link_gain", "weights", "tuned_on",
              "classical_dob", *JOINTS}
 _JOINT_KEYS = {"kp", "plant", "W1", "W2", "classical_dob"}
 _WEIGHT_KEYS = {"W1", "W2"}
@@ -65,6 +65,9 @@ class Design:
     #: a link-gain schedule: None, or each joint's identified moment arm [m] (``link_gain =
     #: "plants"``: the plants file's ``moment_arm_m``, or three values)
     link_gain: tuple | None = None
+    #: the scenarios the design was tuned on (``tuned_on`` in the file; docs/benchmark.md): benchmark
+    #: train cases as ``"TASK:CASE"`` (suite/TASK.toml), or a description; () when the file says none
+    tuned_on: tuple = ()
 
     @property
     def period(self) -> float:
@@ -216,6 +219,9 @@ def parse_design(data: dict, source: str = "<design>") -> Design:
     desc = data.get("description", "")
     if not isinstance(desc, str):
         _fail(f"{src}: description", "expected a string")
+    tuned_on = data.get("tuned_on", [])
+    if not isinstance(tuned_on, list) or not all(isinstance(x, str) for x in tuned_on):
+        _fail(f"{src}: tuned_on", "expected a list of strings (the scenarios the design was tuned on)")
     rate = _number(data.get("rate_hz", 1000.0), f"{src}: rate_hz", positive=True)
     if rate > MAX_RATE_HZ:
         _fail(f"{src}: rate_hz", f"{rate:g} Hz is above {MAX_RATE_HZ:g} Hz (a valve controller's period is >= 10 us)")
@@ -280,7 +286,8 @@ def parse_design(data: dict, source: str = "<design>") -> Design:
     vc = _valve_setting(data.get("valve_compensation", False), dbc, plant_file, src)
     lg = _link_setting(data.get("link_gain", False), plant_file, src)
     return Design(name=name, description=desc, path=str(source), rate_hz=rate, gamma_margin=margin,
-                  plants=plants, joints=joints, deadband_compensation=dbc, valve_compensation=vc, link_gain=lg)
+                  plants=plants, joints=joints, deadband_compensation=dbc, valve_compensation=vc, link_gain=lg,
+                  tuned_on=tuple(tuned_on))
 
 
 def _link_setting(value, plant_file, src: str):

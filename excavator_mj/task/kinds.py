@@ -23,7 +23,7 @@ from ..plant.sim import Simulator
 from .disturbance import HarmonicLoad
 from .kinematics import Kinematics
 from .metrics import supply_energy
-from .trajectory import JointReference, dig_cycle_from_config, from_csv, phase_mask, straight_line
+from .trajectory import JointReference, circular_arc, dig_cycle_from_config, from_csv, phase_mask, straight_line
 
 
 class LineTask:
@@ -37,6 +37,9 @@ class LineTask:
         kin = Kinematics.from_params(sim.params, sim.info.joint_range)
         if tr.get("reference_csv"):
             return from_csv(tr["reference_csv"], kin, period=period, hold=tr["hold"])
+        if tr.get("sagitta"):  # a circular arc through start and end (0 or absent: the straight line)
+            return circular_arc(kin, tr["start"], tr["end"], tr["sagitta"], tr["duration"],
+                                math.radians(tr["bucket_angle_deg"]), period=period, hold=tr["hold"], elbow=tr["elbow"])
         return straight_line(kin, tr["start"], tr["end"], tr["duration"], math.radians(tr["bucket_angle_deg"]),
                              period=period, hold=tr["hold"], elbow=tr["elbow"])
 

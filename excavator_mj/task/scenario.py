@@ -34,7 +34,7 @@ from ..plant.params import SECTIONS, Params, params_from_tables
 TRAJECTORY_KINDS = ("line", "dig")
 _SCHEMA = {
     "trajectory": {"kind": "str", "start": "xz", "end": "xz", "duration": "pos|pumps", "bucket_angle_deg": "num",
-                   "hold": "nonneg", "elbow": "str", "reference_csv": "str", "waypoints": "xzlist",
+                   "hold": "nonneg", "elbow": "str", "reference_csv": "str", "sagitta": "num", "waypoints": "xzlist",
                    "bucket_angles_deg": "numlist", "durations": "poslist"},
     "disturbance": {"bias": "num", "amplitude": "num", "frequency": "nonneg", "noise_std": "nonneg", "seed": "int"},
     "controller": {"kind": "str", "design": "str"},

@@ -127,6 +127,55 @@ def straight_line(kin: Kinematics, start, end, duration: float, bucket_angle: fl
     return JointReference(t, theta, theta_d, theta_dd, tip=tip, description=desc)
 
 
+def circular_arc(kin: Kinematics, start, end, sagitta: float, duration: float, bucket_angle: float, *,
+                 period: float = 1e-3, hold: float = 0.0, elbow: str = "down") -> JointReference:
+    """Tip on the circular arc from ``start`` to ``end`` (x, z in m) whose midpoint lies
+    ``sagitta`` m from the chord's midpoint, to the left of start -> end (negative: to the right;
+    0 is :func:`straight_line`), the angle along the arc timed by the quintic over ``duration`` s,
+    constant bucket angle ``bucket_angle`` [rad], then ``hold`` s at the end."""
+    if sagitta == 0.0:
+        return straight_line(kin, start, end, duration, bucket_angle, period=period, hold=hold, elbow=elbow)
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    if start.shape != (2,) or end.shape != (2,) or not np.all(np.isfinite([*start, *end])):
+        raise UserError("trajectory.start/end: expected [x, z] in metres")
+    if not (duration > 0 and math.isfinite(duration)):
+        raise UserError(f"trajectory.duration: must be > 0 s, got {duration}")
+    if not math.isfinite(sagitta):
+        raise UserError(f"trajectory.sagitta: must be finite, got {sagitta}")
+    d = end - start
+    chord = float(np.hypot(*d))
+    if not chord > 0:
+        raise UserError("trajectory.sagitta: an arc needs start != end")
+    normal = np.array([-d[1], d[0]]) / chord  # the chord turned +90 deg (counter-clockwise in x-z)
+    h = abs(float(sagitta))
+    radius = (chord**2 / 4 + h**2) / (2 * h)
+    centre = 0.5 * (start + end) + (sagitta - math.copysign(radius, sagitta)) * normal
+    a0 = math.atan2(start[1] - centre[1], start[0] - centre[0])
+    sweep = -math.copysign(2 * math.atan2(chord / 2, radius - h), sagitta)  # through the arc's midpoint
+    n = int(round((duration + hold) / period)) + 1
+    t = np.arange(n) * period
+    s, ds, dds = quintic(t / duration)
+    ang = a0 + sweep * s
+    w = sweep * ds / duration  # angular rate along the arc [rad/s]
+    alpha = sweep * dds / duration**2
+    c, sn = np.cos(ang), np.sin(ang)
+    tip = centre + radius * np.stack([c, sn], axis=1)
+    vel = radius * w[:, None] * np.stack([-sn, c], axis=1)
+    acc = radius * (alpha[:, None] * np.stack([-sn, c], axis=1) - (w**2)[:, None] * np.stack([c, sn], axis=1))
+    phi = np.full(n, bucket_angle)
+    try:
+        theta = kin.ik(tip[:, 0], tip[:, 1], phi, elbow)
+    except UserError as exc:
+        raise UserError(f"trajectory: {exc}") from None
+    kin.check_range(theta, where="trajectory: ")
+    zeros = np.zeros(n)
+    theta_d, theta_dd = joint_rates(kin, theta, t, np.stack([vel[:, 0], vel[:, 1], zeros], axis=1),
+                                    np.stack([acc[:, 0], acc[:, 1], zeros], axis=1))
+    desc = (f"circular arc ({start[0]:.2f}, {start[1]:.2f}) -> ({end[0]:.2f}, {end[1]:.2f}) m, sagitta "
+            f"{sagitta:g} m (radius {radius:.2f} m) in {duration:g} s, bucket {math.degrees(bucket_angle):.1f} deg, quintic")
+    return JointReference(t, theta, theta_d, theta_dd, tip=tip, description=desc)
+
+
 DIG_PHASES = ("approach", "penetrate", "drag", "curl", "lift")
 
 
