@@ -79,6 +79,19 @@ def test_a_users_pff_through_evaluate_scores_as_our_pff(user_pff):
             assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
 
 
+def test_a_vectorised_user_pff_through_evaluate_scores_as_our_pff(tmp_path, user_pff):
+    """A vectorised controller (``vectorized = True``: one step per control period for a shard of
+    plants, tests/test_batch_session.py's VecPFF) runs on the batch engine and scores as ours."""
+    spec = f"{ROOT / 'tests' / 'test_batch_session.py'}:VecPFF"
+    rows = _evaluate(tmp_path, spec)
+    mine = [r for r in rows if r["role"] == "candidate"]
+    theirs = [r for r in user_pff if r["kind"] == "p+ff"]
+    assert [r["scenario"] for r in mine] == [r["scenario"] for r in theirs] == ["test-000", "test-001"]
+    for a, b in zip(mine, theirs):
+        for k in ("tip_error_max_m", "tip_error_rms_m", "supply_energy_j"):
+            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
+
+
 def test_the_pid_example_runs_through_evaluate_against_the_baselines(tmp_path, user_pff):
     rows = _evaluate(tmp_path, f"{EXAMPLE}:make", "--split", "train")
     mine = [r for r in rows if r["role"] == "candidate"]
@@ -108,11 +121,13 @@ def test_a_controller_that_returns_nan_fails_its_runs_and_the_rest_go_on(tmp_pat
     (["{nostep}:make"], "has no step() method"),
     (["p+ff", "--suite", "no_such_task"], "unknown suite task 'no_such_task'"),
     (["p+ff", "--split", "validation"], "--split: unknown split 'validation'"),
+    (["{vec}:VecPFF", "--suite", "dig", "--split", "train"], "runs on the single-run loop"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
     nostep = tmp_path / "nostep.py"
     nostep.write_text("class C:\n    period = 1e-3\n    def reset(self, *a): pass\ndef make(reference):\n    return C()\n")
-    argv = [a.format(ex=EXAMPLE, nostep=nostep) for a in argv]
+    vec = ROOT / "tests" / "test_batch_session.py"
+    argv = [a.format(ex=EXAMPLE, nostep=nostep, vec=vec) for a in argv]
     if "--suite" not in argv:
         argv += ["--suite", TINY]
     status = main(["evaluate", *argv, "--out", str(tmp_path / "out")])

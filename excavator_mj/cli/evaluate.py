@@ -4,8 +4,9 @@ beside the task's baselines (P, P + FF, classical DOB, paper-weight and tuned H-
 
 Our kinds run on the batch engine (``studies.batch_runner.run_tasks``), a user's controller
 (``module:factory`` or ``path/to/file.py:factory``; ``factory(reference)`` returns an object with
-``period``, ``reset``, ``step``) on the single-run loop; a dig task runs everything on the
-single-run loop (the batch engine cannot dig). Writes into ``--out`` as one set: ``runs.parquet``
+``period``, ``reset``, ``step``) on the single-run loop, a vectorised one (``vectorized = True``,
+``factory(references)``, docs/interfaces.md) on the batch engine; a dig task runs everything on
+the single-run loop (the batch engine cannot dig). Writes into ``--out`` as one set: ``runs.parquet``
 (one row per controller and scenario), ``summary.md`` (p50 / p95 / max per controller) and
 ``cdf.png`` (the max tip error's CDF per controller). A run whose controller returns the wrong
 shape or NaN is ``failed`` (its ``error`` says the step and time); the others go on.
@@ -142,6 +143,11 @@ def evaluate(tasks, candidate, split: str, *, design: str | None = None, limit: 
     from ..studies.benchmark import scenario_of, split_cases
     from ..task.runner import run_task
 
+    vectorized = not isinstance(candidate, str) and getattr(candidate[0], "vectorized", False)
+    for task in tasks:  # before any run
+        if vectorized and task.engine != "batch":
+            raise UserError(f"controller '{candidate[1]}': vectorised (vectorized = True), but task {task.name} runs on "
+                            "the single-run loop (the batch engine cannot dig); give a per-scenario factory")
     rows = []
     for task in tasks:
         cases = split_cases(task, split)[:limit] if limit is not None else split_cases(task, split)
@@ -149,7 +155,7 @@ def evaluate(tasks, candidate, split: str, *, design: str | None = None, limit: 
             raise UserError(f"{task.path}: the {split} split is empty")
         scns = [scenario_of(task, case) for _, case in cases]  # every scenario checked before any run
         ctls = controllers_of(task, candidate, design)
-        if not isinstance(candidate, str):  # the protocol checked once before the long work (names the method)
+        if not isinstance(candidate, str) and not vectorized:  # the protocol checked before the long work (names the method)
             from ..task.kinds import task_kind
             from ..task.runner import USER_REFERENCE_PERIOD, user_controller
             from ..task.scenario import scenario_params
@@ -158,28 +164,26 @@ def evaluate(tasks, candidate, split: str, *, design: str | None = None, limit: 
             sim = Simulator(scenario_params(scns[0]))
             user_controller(candidate[0], task_kind(scns[0]).reference(scns[0], sim, USER_REFERENCE_PERIOD),
                             candidate[1])
-        else:
-            from ..synthesis.design import load_design
+        from ..synthesis.design import load_design
 
-            for _, _, _, d in ctls:
+        for _, _, k, d in ctls:
+            if isinstance(k, str):
                 load_design(d)  # a missing or broken design file: one line now
         say(f"{task.name}: {split} split, {len(cases)} scenarios x {len(ctls)} controllers "
             f"({'batch engine' if task.engine == 'batch' else 'single-run loop'} for ours)")
         for label, role, kind, d in ctls:
             t0, c0 = time.perf_counter(), time.process_time()
-            runs = []
             for lo in range(0, len(scns), GROUP):
                 part = scns[lo:lo + GROUP]
                 if isinstance(kind, str) and task.engine == "batch":
                     got = run_tasks([(s, kind, d) for s in part], nthread=nthread)
                 elif isinstance(kind, str):
                     got = [run_task(s, kind=kind, design=d) for s in part]
-                else:
-                    got = run_tasks([(s, kind, d) for s in part], nthread=nthread)  # the single-run loop
+                else:  # a user's: vectorised on the batch engine, else case by case on the single-run loop
+                    got = run_tasks(part, nthread=nthread, controller=kind, label=d)
                 for r, (name, case) in zip(got, cases[lo:lo + GROUP]):
                     rows.append(_row(r, label, role, task, split, name, case))
                     r.record = None  # measured: free it
-                runs += got
             mine = [r for r in rows if r["controller"] == label and r["task"] == task.name]
             ok = [r["tip_error_max_m"] for r in mine if not r["failed"]]
             failed = sum(r["failed"] for r in mine)
