@@ -33,7 +33,7 @@ _PUBLIC = {
     "default_params": "plant.params", "load_params": "plant.params",
     "load_model": "plant.model", "tendon_jacobian": "plant.model",
     "Doublet": "plant.commands", "CommandTable": "plant.commands",
-    "BatchSimulator": "plant.batch", "BatchResult": "plant.batch",
+    "BatchSimulator": "plant.batch", "BatchResult": "plant.batch", "BatchSession": "plant.batch",
     "SoilModel": "plant.soil", "Digging": "plant.terrain",
     # identification
     "identify": "identification.identify", "identify_joint": "identification.identify",

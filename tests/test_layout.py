@@ -9,7 +9,7 @@ import pytest
 import excavator_mj
 
 PKG = Path(excavator_mj.__file__).parent
-ORDER = ["plant", "identification", "synthesis", "task", "studies", "review", "cli"]
+ORDER = ["plant", "identification", "synthesis", "task", "studies", "review", "rl", "cli"]
 SHARED = {"errors", "fileio", "paths", "overrides"}
 # rooms a room may import besides itself and the shared helpers
 ALLOWED = {
@@ -19,7 +19,8 @@ ALLOWED = {
     "task": {"plant", "identification", "synthesis"},
     "studies": {"plant", "identification", "synthesis", "task"},
     "review": {"plant", "identification", "synthesis", "task", "studies"},
-    "cli": {"plant", "identification", "synthesis", "task", "studies", "review"},
+    "rl": {"plant", "identification", "synthesis", "task", "studies", "review"},
+    "cli": {"plant", "identification", "synthesis", "task", "studies", "review", "rl"},
 }
 
 

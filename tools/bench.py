@@ -38,7 +38,10 @@ and ``machine20t_limit_ratio`` (the machines' batches). Cost ratios of a plant-s
 batch under P + FF: ``machine_over_paper_batch_cost``, ``machine20t_over_paper_batch_cost``.
 Kept from before: ``single_closed_loop_ratio`` (single run / bare Python ``mj_step``),
 ``batch_ratio`` (batch at the largest N / bare ``Batch.step``), ``machine20t_over_machine_cost``,
-``machine20t_over_paper_cost`` (single runs). ``bench_cpu_s`` / ``bench_wall_s``: the whole
+``machine20t_over_paper_cost`` (single runs). ``vector_env_ratio`` (``_wall``): the Gymnasium
+vector env's plant-step rate at the largest N (``vector_env_N_per_s``: ``excavator_mj/Track-v0``,
+20 ms actions, the same seconds; needs the ``[rl]`` extra, else absent) over the batch closed
+loop's at that N. ``bench_cpu_s`` / ``bench_wall_s``: the whole
 benchmark's own time, import and compilation included.
 Run: python tools/bench.py [--duration 2] [--repeat 3] [--threads 0] [--machine-n 16]
 """
@@ -297,6 +300,41 @@ def main():
         # on this VM), the later ones reuse it (plant.batch.RecordBlocks)
         out[f"batch_closed_loop_{n}_first_run_per_s"] = round(n * steps / runs[0][0])
         section(f"batch_{n}")
+
+    # the Gymnasium vector env (issue 19 item 4, excavator_mj/rl): N = 256 plants of the paper task on
+    # the batch engine, one action per 20 ms (a P action on the observed reference, numpy on all
+    # envs at once), the compiled step loop between actions; the same seconds as the batches
+    try:
+        import gymnasium as gym
+
+        import excavator_mj.rl  # noqa: F401  (registers excavator_mj/Track-v0)
+    except ImportError:  # the [rl] extra is not installed
+        gym = None
+    if gym is not None:
+        venv = gym.make_vec("excavator_mj/Track-v0", num_envs=nbig, vectorization_mode="vector_entry_point",
+                            nthread=nthread)
+        core = venv.unwrapped._core
+        nact, vratio = int(round(a.duration / core.period)), core.ratio
+
+        def run_vec():
+            o, _ = venv.reset(seed=0)
+            c0, w0 = time.process_time(), time.perf_counter()
+            for _ in range(nact):
+                o, _, term, _, _ = venv.step(np.clip(15.0 * (o[:, 12:15] - o[:, 0:3]), -1.0, 1.0))
+            assert not term.any()
+            return time.process_time() - c0, time.perf_counter() - w0
+
+        runs = [run_vec() for _ in range(big_repeat)]
+        venv.close()
+        del venv, core
+        gc.collect()
+        vsteps = nbig * nact * vratio
+        out[f"vector_env_{nbig}_per_s"] = round(vsteps / min(r[0] for r in runs))
+        out[f"vector_env_{nbig}_wall_per_s"] = round(vsteps / min(r[1] for r in runs))
+        out["vector_env_ratio"] = round(out[f"vector_env_{nbig}_per_s"] / out[f"batch_closed_loop_{nbig}_per_s"], 3)
+        out["vector_env_ratio_wall"] = round(out[f"vector_env_{nbig}_wall_per_s"]
+                                             / out[f"batch_closed_loop_{nbig}_wall_per_s"], 3)
+        section(f"vector_env_{nbig}")
 
     # the machines' batches beside the paper plant's, all under P + FF of the paper design
     nm = a.machine_n
