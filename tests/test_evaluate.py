@@ -1,7 +1,7 @@
 """The benchmark suite and ``excavator-mj evaluate`` (issue 19 items 2 and 5; docs/benchmark.md).
 
 Fast by design (the whole suite is at its time budget): one tiny task (tests/data/tiny_suite.toml:
-the paper line in 1 s, two test draws, two baselines), each evaluation run once per module.
+0.6 m of the paper line in 1 s, two test draws, two baselines), one evaluation per test.
 Checked: ``evaluate`` gives the values ``run_task`` gives for the same scenarios (1e-9); a user's
 P + FF (examples/pid_controller.py:make_pff) scores as our p+ff; the PID example runs through
 ``evaluate``; a controller that returns NaN fails its runs (step and time said) while the rest go
@@ -33,20 +33,9 @@ def _evaluate(tmp, *args):
     return pq.read_table(tmp / "runs.parquet").to_pylist()
 
 
-@pytest.fixture(scope="module")
-def ours(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ours")
-    return out, _evaluate(out, "p+ff+dob")
-
-
-@pytest.fixture(scope="module")
-def user_pff(tmp_path_factory):
-    out = tmp_path_factory.mktemp("user")
-    return _evaluate(out, f"{EXAMPLE}:make_pff")
-
-
-def test_evaluate_writes_the_set_and_reproduces_run_task(ours):
-    out, rows = ours
+def test_evaluate_writes_the_set_and_reproduces_run_task(tmp_path):
+    out = tmp_path
+    rows = _evaluate(out, "p+ff+dob")
     assert {p.name for p in out.iterdir()} >= {"runs.parquet", "summary.md", "cdf.png"}
     task = bm.load_task(TINY)
     cases = dict(bm.split_cases(task, "test"))
@@ -68,8 +57,8 @@ def test_evaluate_writes_the_set_and_reproduces_run_task(ours):
     assert f"{np.percentile(pff, 50):.2f} / {np.percentile(pff, 95):.2f} / {max(pff):.2f}" in text
 
 
-def test_a_users_pff_through_evaluate_scores_as_our_pff(user_pff):
-    rows = user_pff
+def test_a_users_pff_through_evaluate_scores_as_our_pff(tmp_path):
+    rows = _evaluate(tmp_path, f"{EXAMPLE}:make_pff")
     mine = [r for r in rows if r["role"] == "candidate"]
     theirs = [r for r in rows if r["kind"] == "p+ff"]
     assert [r["controller"] for r in mine] == [f"user ({EXAMPLE}:make_pff)"] * 2 and len(theirs) == 2
@@ -79,20 +68,21 @@ def test_a_users_pff_through_evaluate_scores_as_our_pff(user_pff):
             assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
 
 
-def test_a_vectorised_user_pff_through_evaluate_scores_as_our_pff(tmp_path, user_pff):
+def test_a_vectorised_user_pff_through_evaluate_scores_as_our_pff(tmp_path):
     """A vectorised controller (``vectorized = True``: one step per control period for a shard of
     plants, tests/test_batch_session.py's VecPFF) runs on the batch engine and scores as ours."""
     spec = f"{ROOT / 'tests' / 'test_batch_session.py'}:VecPFF"
     rows = _evaluate(tmp_path, spec)
     mine = [r for r in rows if r["role"] == "candidate"]
-    theirs = [r for r in user_pff if r["kind"] == "p+ff"]
+    theirs = [r for r in rows if r["kind"] == "p+ff"]
+    assert [r["controller"] for r in mine] == [f"user ({spec})"] * 2
     assert [r["scenario"] for r in mine] == [r["scenario"] for r in theirs] == ["test-000", "test-001"]
     for a, b in zip(mine, theirs):
         for k in ("tip_error_max_m", "tip_error_rms_m", "supply_energy_j"):
             assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
 
 
-def test_the_pid_example_runs_through_evaluate_against_the_baselines(tmp_path, user_pff):
+def test_the_pid_example_runs_through_evaluate_against_the_baselines(tmp_path):
     rows = _evaluate(tmp_path, f"{EXAMPLE}:make", "--split", "train")
     mine = [r for r in rows if r["role"] == "candidate"]
     assert len(mine) == 1 and mine[0]["scenario"] == "nominal" and not mine[0]["failed"]
