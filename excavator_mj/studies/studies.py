@@ -7,8 +7,10 @@
   amplitude for the paper-weight H-infinity DOB and P+FF, with the DOB's |1 - J(jω)| at the
   same frequencies, to say for which loads the paper's claim (≤ 5 cm) holds here.
 
-Held-out: the draws use :data:`ROBUSTNESS_SEED`, a seed no design was tuned with (the tuned
-designs were tuned on the nominal paper task alone, without random draws; docs/control.md).
+Not held out: the draws use :data:`ROBUSTNESS_SEED`, a seed no design was tuned with, but
+``tuned.toml`` was tuned on the nominal paper task and on oil and payload cases inside these
+ranges (``tuned_on`` in the file), and these draws have been looked at with it. The benchmark's
+paper line test split (``suite/paper_line.toml``, docs/benchmark.md) is the held-out evaluation.
 """
 
 from __future__ import annotations
