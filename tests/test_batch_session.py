@@ -181,6 +181,14 @@ def test_a_vectorised_controller_equals_n_single_calls():
         assert v.metrics["tip_error_max_m"] == pytest.approx(one.metrics["tip_error_max_m"], abs=1e-9)
 
 
+def test_run_task_takes_a_vectorised_controller_on_one_plant():
+    scn = _scn(**{"disturbance.amplitude": 7e3})
+    one = run_task(scn, controller=PD, label="PD")
+    vec = run_task(scn, controller=VecPD, label="vec PD")
+    assert vec.error is None and vec.kind == "user" and vec.record.meta["controller"] == "vec PD"
+    _same(one.record, vec.record, atol=1e-9)
+
+
 class VecPFF:
     """P + FF written from the paper design's numbers for n plants at once (tests/test_user_controller.py's
     MyPFF, vectorised): u = kp (θ_r − θ) + P_n⁻¹ θ_r on deviations from the start pose."""

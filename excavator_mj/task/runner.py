@@ -120,6 +120,21 @@ def user_controller(controller, reference: JointReference, name: str | None = No
     return UserController(controller, name)
 
 
+def _vectorized_factory(factory, reference: JointReference, name: str):
+    """``BatchSimulator.run_vectorized``'s ``factory(ids)`` for one plant: the user's
+    ``factory([reference])``, its failure one line."""
+
+    def make(ids):
+        try:
+            return factory([reference] * len(ids))
+        except UserError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the user's factory: one line, not a traceback
+            raise UserError(f"controller {name}: the factory raised {type(exc).__name__}: {exc}") from None
+
+    return make
+
+
 #: set to 1 to run every single task on Simulator.run's Python loop (the reference for the compiled one)
 PYTHON_LOOP_ENV = "EXCAVATOR_MJ_PYTHON_LOOP"
 
@@ -143,10 +158,15 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
     params = params or scenario_params(scn)
     sim = Simulator(params)
     task = task_kind(scn)
+    vectorized = controller is not None and bool(getattr(controller, "vectorized", False))
     if controller is not None:
         name = label or getattr(controller, "__name__", None) or type(controller).__name__
         reference = task.reference(scn, sim, USER_REFERENCE_PERIOD)
-        controller = user_controller(controller, reference, name)
+        if vectorized:  # the vectorised protocol on one plant: the batch engine's session (docs/interfaces.md)
+            factory = controller
+            controller = _vectorized_factory(factory, reference, name)
+        else:
+            controller = user_controller(controller, reference, name)
         kind, design, label = USER_KIND, name, label or f"{USER_KIND} ({name})"
     else:
         kind = kind or scn["controller"]["kind"]
@@ -161,7 +181,17 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
     meta = {"scenario": scn_meta, "label": label, "design": design, "reference": reference.description}
     t0, c0 = time.perf_counter(), time.thread_time()  # this thread's CPU: other threads may be busy too
     error = None
-    if compiled_loop(controller, f_ext):
+    if vectorized:
+        if f_ext is not None and not hasattr(f_ext, "tabulate"):
+            raise UserError(f"controller {name}: a vectorised controller runs on the batch engine, which does not "
+                            "run this task's state-dependent load (digging) yet")
+        res = BatchSimulator.of(sim, 1, nthread=1).run_vectorized(controller, [reference.duration],
+                                                                 q0=[reference.theta[0]], loads=[f_ext], meta=[meta],
+                                                                 name=f"controller {name}")[0]
+        record, error = res.record, res.error
+        record.meta.pop("batch_index", None)
+        record.meta["controller"] = name
+    elif compiled_loop(controller, f_ext):
         # our controller and a load tabulated in time: the batch engine's compiled loop with one
         # member, the same record bit for bit as Simulator.run's Python loop (tests/test_user_controller.py)
         res = BatchSimulator.of(sim, 1, nthread=1).run([reference.duration], q0=[reference.theta[0]],
