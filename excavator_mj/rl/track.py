@@ -16,6 +16,7 @@ single envs step for step (tests/test_rl.py).
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 
@@ -183,7 +184,7 @@ class _Core:
         self.tip = np.zeros((self.n, 2))
         self.status = np.zeros(self.n, dtype=np.int64)
         self.started = False
-        workers = min(cfg.nthread or 8, len(self.sessions))
+        workers = min(cfg.nthread or os.cpu_count() or 1, len(self.sessions))
         self.pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
         # the observation's bounds (docs/rl.md; values beyond them, e.g. of a diverged plant, are clipped)
         la = len(self.lookahead)
