@@ -261,13 +261,17 @@ def _real_machine(scn, planned, staged: Path) -> tuple[dict, str]:
     timed to its pumps under the scenario's load (E), and the machine's design on its held-out
     scenarios (``studies.machine_splits.HELD_OUT``)."""
     from ..review.figures import task_figures
+    from ..plant.params import load_params
     from ..studies import machine_splits
-    from ..task.pump_timing import pump_timing
+    from ..task.pump_timing import time_to_pumps
     from ..task.scenario import machine_scenario
 
     t0 = time.perf_counter()
-    pt = pump_timing(scn, "machine")
-    dur = pt["duration_s"] if pt["fits"] else pt["pump_timed_duration_s"]
+    # the path's demand on this machine's own cylinders and kinematics against its pumps (pump_timing is the
+    # paper attachment's demand, [3b/4]); never shorter than the scenario's duration
+    base_dur = float(scn["trajectory"]["duration"])
+    pt = time_to_pumps(scn, load_params("machine"), base_dur)
+    dur = base_dur if pt["fits"] else max(base_dur, pt["pump_timed_duration_s"])
     own = [(k, "machine.toml") for k in ("p+ff", "p+ff+dob", "p+ff+hinf-dob")] \
         if resolve_control_file("machine.toml").is_file() else []
     cases = [(k, d) for k, d in planned if d != "identified_paper.toml"] + own
@@ -282,12 +286,13 @@ def _real_machine(scn, planned, staged: Path) -> tuple[dict, str]:
     task_figures(runs, sub, plant=f"20 t machine, {dur:g} s path")
     _say(f"      done in {time.perf_counter() - t0:.1f} s")
     lines = ["## The 20 t machine (preset `machine`; docs/machine.md)", "",
-             f"The paper's path timed to this machine's pumps ({dur:g} s; the {pt['duration_s']:g} s path asks for "
-             f"{pt['peak_demand_m3_s'] * 60e3:.0f} L/min) under the scenario's load (E). `machine.toml` is the machine's "
+             f"The paper's path timed to this machine's pumps ({dur:g} s; on this machine's cylinders the "
+             f"{pt['duration_s']:g} s path asks for {pt['peak_demand_m3_s'] * 60e3:.0f} L/min of its "
+             f"{pt['pump_max_flow_m3_s'] * 60e3:.0f}) under the scenario's load (E). `machine.toml` is the machine's "
              "own design (models identified on it through the valve compensation, commands scheduled on the link gain, tuned "
              "on its training scenarios only: machine_splits.TRAINING, control/machine.toml); it was not tuned on E, but E "
-             "was looked at with the machine's earlier designs, so "
-             "E is not counted as held-out (the held-out table follows). The other designs are the paper plant's. Max tip "
+             "is no pre-registered held-out case (it was looked at with the machine's earlier designs), so "
+             "it is not counted as held-out (the held-out table follows). The other designs are the paper plant's. Max tip "
              "error [cm] (measured in the world, the base's rocking included), the smallest tipping margin, warnings:", "",
              "| controller | tip error max [cm] | rms [cm] | tipping margin | warnings |", "|---|---|---|---|---|"]
     for r in runs:

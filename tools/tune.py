@@ -1,28 +1,31 @@
 #!/usr/bin/env python3
-"""Tune the 20 t machine's design (control/machine.toml) on its training scenarios only.
+"""Tune a design on a benchmark task's train split only (suite/*.toml, docs/benchmark.md).
 
-The procedure behind the shipped design, rerunnable (issue 18 item 8, issue 19 item 3): every
-candidate below is the shipped design with some keys replaced; each runs P + FF, the classical
-DOB and the H∞ DOB on every training scenario of ``excavator_mj.studies.machine_splits.TRAINING``
-(never on ``HELD_OUT``) on the batch engine, and the table gives per candidate and controller
-the worst and the mean of the max tip error [cm] over the training set, the share of steps any
-relief is open and the warnings. The choice rule: per DOB kind, the smallest worst-case max tip
-error over training (the held-out target is a worst case), ties within 0.05 cm to the smaller
-mean; the gains kp are shared by both DOBs and P + FF, so they are chosen first, on the best of
-the two DOBs.
+The procedure behind the shipped designs, rerunnable (issue 18 item 8, issue 19 item 3): every
+candidate of the task's set below is the task's design (``design`` in the task file) with some
+keys replaced; each runs P + FF, the classical DOB and the H∞ DOB on every case of the task's
+**train** split (never its test split, never ``machine_splits.HELD_OUT``) on the batch engine,
+and the table gives per candidate and controller the worst and the mean of the max tip error
+[cm] over the train split and the warnings. The choice rule: per DOB kind, the smallest
+worst-case max tip error over training (the held-out targets are worst cases), ties within
+0.05 cm to the smaller mean; the gains kp are shared by both DOBs and P + FF.
 
-    python tools/tune_machine.py                   # every candidate, a table on stdout
-    python tools/tune_machine.py --only base,kp646 --json tune.json
+    python tools/tune.py --task machine_pumps               # every candidate, a table on stdout
+    python tools/tune.py --task machine_pumps --only base,kp646 --json tune.json
+    python tools/tune.py --task paper_line --only base      # control/tuned.toml on its train split
 
-The candidates are written as design files into a temporary directory (their plants: the shipped
-``control/identified_machine.toml``); nothing in control/ is changed: copy the chosen keys into
-control/machine.toml by hand and write the training result into its comment.
+The candidates are written as design files into a temporary directory (their plants file made
+absolute); nothing in control/ is changed: copy the chosen keys into the design by hand and
+write the training result into its comment.
 
-The rounds below were run against the design of commit bf67787 (kp 5/4/7, W1 wb 3 / boom 4, W2 0.07 /
-boom 4(s+8)/(s+80), classical 7 rad/s / boom 6 3rd order) on the plant with the boom-down notch; their
-winners (r2 for the classical DOB, r3_boom_W1_2 for the H-inf DOB) are today's shipped design, so
-``base`` now reproduces them (training worst / mean: 2.76 / 1.62 cm and 2.50 / 1.73 cm) and the other
-candidates are variations of it. Each candidate takes 10-25 s wall at load 1.5-3 (9 scenarios x 3 kinds).
+``machine_pumps`` (control/machine.toml): the rounds below were run against the design of commit
+bf67787 (kp 5/4/7, W1 wb 3 / boom 4, W2 0.07 / boom 4(s+8)/(s+80), classical 7 rad/s / boom 6 3rd
+order) on the plant with the boom-down notch; their winners (r2 for the classical DOB,
+r3_boom_W1_2 for the H-inf DOB) are today's shipped design, so ``base`` reproduces them
+(training worst / mean: 2.76 / 1.62 cm and 2.50 / 1.73 cm) and the other candidates are
+variations of it. Each candidate takes 10-25 s wall at load 1.5-3 (9 cases x 3 kinds).
+``paper_line`` (control/tuned.toml): its train split is the six cases tuned.toml was tuned on by
+hand (docs/control.md "Better weights"); the set below re-checks that choice on them.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from excavator_mj.fileio import read_toml, write_text  # noqa: E402
 from excavator_mj.paths import resolve_control_file  # noqa: E402
-from excavator_mj.studies import machine_splits as ms  # noqa: E402
+from excavator_mj.studies import benchmark as bm  # noqa: E402
 from excavator_mj.studies.batch_runner import run_tasks  # noqa: E402
 
 
@@ -49,7 +52,7 @@ def _w1(wb: float) -> dict:
 
 
 #: name -> replaced keys (dotted: "boom.kp", "weights.W1", ...) of the shipped design
-CANDIDATES: dict[str, dict] = {
+MACHINE: dict[str, dict] = {
     "base": {},
     "kp646": {"boom.kp": 6.0, "arm.kp": 4.0, "bucket.kp": 6.0},
     "kp657": {"boom.kp": 6.0, "arm.kp": 5.0, "bucket.kp": 7.0},
@@ -79,7 +82,7 @@ CANDIDATES: dict[str, dict] = {
 }
 #: the second round, on the first round's best per DOB kind (arm_W2_shaped, arm_cdob_7_3) together
 R1 = {"arm.W2": {"num": [1.0, 8.0], "den": [1.0, 80.0]}, "arm.classical_dob": {"bandwidth_rad_s": 7.0, "order": 3}}
-CANDIDATES.update({
+MACHINE.update({
     "r2": R1,
     "r2_arm_cdob_9_3": {**R1, "arm.classical_dob": {"bandwidth_rad_s": 9.0, "order": 3}},
     "r2_arm_cdob_11_3": {**R1, "arm.classical_dob": {"bandwidth_rad_s": 11.0, "order": 3}},
@@ -98,18 +101,34 @@ CANDIDATES.update({
 })
 #: the third round, on the second's best H-inf DOB (r2_arm_W1_6; the classical DOB's best stays r2)
 R2 = {**R1, "arm.W1": _w1(6.0)}
-CANDIDATES.update({
+MACHINE.update({
     "r3_arm_W1_5": {**R2, "arm.W1": _w1(5.0)},
     "r3_arm_W1_8": {**R2, "arm.W1": _w1(8.0)},
     "r3_boom_W1_2": {**R2, "boom.W1": _w1(2.0)},
     "r3_bucket_W1_4": {**R2, "bucket.W1": _w1(4.0)},
     "r3_arm_W2_shaped_2": {**R2, "arm.W2": {"num": [2.0, 16.0], "den": [1.0, 80.0]}},
 })
+#: control/tuned.toml's neighbours (its arm/bucket W1 wb 8, W2 0.01, classical 16 rad/s; boom wb 3, classical
+#: 7 rad/s 3rd order)
+PAPER: dict[str, dict] = {
+    "base": {},
+    "W1_6": {"weights.W1": _w1(6.0)},
+    "W1_10": {"weights.W1": _w1(10.0)},
+    "W2_003": {"weights.W2": {"num": [0.03], "den": [1.0]}},
+    "boomW1_2": {"boom.W1": _w1(2.0)},
+    "boomW1_4": {"boom.W1": _w1(4.0)},
+    "cdob_12": {"classical_dob.bandwidth_rad_s": 12.0},
+    "cdob_20": {"classical_dob.bandwidth_rad_s": 20.0},
+    "cdob_boom5": {"boom.classical_dob": {"bandwidth_rad_s": 5.0, "order": 3}},
+    "cdob_boom9": {"boom.classical_dob": {"bandwidth_rad_s": 9.0, "order": 3}},
+}
+#: task name -> its candidate set
+CANDIDATES = {"machine_pumps": MACHINE, "paper_line": PAPER}
 KINDS = ("p+ff", "p+ff+dob", "p+ff+hinf-dob")
 
 
 def candidate_design(base: dict, keys: dict, plants: str) -> dict:
-    """The shipped design ``base`` (parsed TOML) with ``keys`` replaced and its plants file absolute."""
+    """The design ``base`` (parsed TOML) with ``keys`` replaced and its plants file ``plants``."""
     out = json.loads(json.dumps(base))
     out["plants"] = plants
     for dotted, value in keys.items():
@@ -141,24 +160,33 @@ def _toml(d: dict, prefix: str = "") -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", help="comma-separated candidate names (default: all)")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--task", default="machine_pumps", help=f"suite task ({', '.join(CANDIDATES)}; default machine_pumps)")
+    ap.add_argument("--only", help="comma-separated candidate names (default: all of the task's)")
     ap.add_argument("--json", help="write the per-candidate results to this file")
     args = ap.parse_args(argv)
-    names = list(CANDIDATES) if not args.only else args.only.split(",")
-    unknown = [n for n in names if n not in CANDIDATES]
-    if unknown:
-        print(f"tune_machine: unknown candidate(s) {', '.join(unknown)} (known: {', '.join(CANDIDATES)})", file=sys.stderr)
+    if args.task not in CANDIDATES:
+        print(f"tune: --task: no candidate set for '{args.task}' (known: {', '.join(CANDIDATES)})", file=sys.stderr)
         return 2
-    base_path = resolve_control_file(ms.DESIGN)
+    cands = CANDIDATES[args.task]
+    names = list(cands) if not args.only else args.only.split(",")
+    unknown = [n for n in names if n not in cands]
+    if unknown:
+        print(f"tune: --only: unknown candidate(s) {', '.join(unknown)} (known: {', '.join(cands)})", file=sys.stderr)
+        return 2
+    task = bm.load_task(args.task)
+    base_path = resolve_control_file(task.design)
     base = read_toml(base_path, "design file")
-    plants = str(resolve_control_file(base["plants"]).resolve())
-    scns = {name: ms.split_scenario(case) for name, case in ms.TRAINING.items()}
+    plants = base.get("plants", "inline")
+    if plants != "inline":
+        plants = str(resolve_control_file(plants).resolve())
+    scns = {name: bm.scenario_of(task, over) for name, over in bm.split_cases(task, "train")}
+    print(f"{args.task}: {task.design} on the train split ({', '.join(scns)})", flush=True)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             path = Path(tmp) / f"{name}.toml"
-            path.write_text(_toml(candidate_design(base, CANDIDATES[name], plants)))
+            path.write_text(_toml(candidate_design(base, cands[name], plants)))
             cases = [(scn, kind, str(path)) for scn in scns.values() for kind in KINDS]
             t0, c0 = time.perf_counter(), time.process_time()
             runs = run_tasks(cases, keep_records=False)
