@@ -101,15 +101,28 @@ def test_simulate_closed_loop_writes_metrics_json(tmp_path):
     (["plant.bulk_modulus=-5"], "plant.bulk_modulus"),
     (["nosuch.key=1"], "nosuch"),
 ])
-def test_bad_scenario_input_exits_2_with_one_line_and_writes_nothing(tmp_path, sets, needle):
+def test_bad_scenario_input_exits_2_with_one_line_and_writes_nothing(tmp_path, sets, needle, capsys):
+    """In-process (``cli.main``, the same code as the command; one case also as a real process
+    below): a subprocess per case spent ~7 s importing and loading the kernels."""
+    from excavator_mj.cli import main
+
     args = ["simulate", "--scenario", str(ROOT / "scenarios" / "paper.toml")]
     for s in sets:
         args += ["--set", s]
     out = tmp_path / "out"
-    r = _cli(*args, "--json", str(tmp_path / "m.json"), "--out", str(out))
+    status = main([*args, "--json", str(tmp_path / "m.json"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_scenario_input_as_a_process_exits_2_with_one_line(tmp_path):
+    r = _cli("simulate", "--scenario", str(ROOT / "scenarios" / "paper.toml"), "--set", "trajectory.bogus=1", "--json", str(tmp_path / "m.json"), "--out", str(tmp_path / "o"))
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert len(lines) == 1 and "trajectory.bogus" in lines[0], r.stderr
     assert list(tmp_path.iterdir()) == []
 
 
