@@ -32,6 +32,14 @@ thread of the process, so a rate per CPU-second is a rate per core, comparable b
 thread and several; the single-run parts are measured before any MuJoCo batch (whose worker
 threads would be counted) exists. ``load_before`` / ``load_after``: the 1-minute load average.
 
+Where a plant-step's time goes, under P + FF (``paper_``, ``machine_``, ``machine20t_`` +
+``mujoco_us_per_step`` / ``hydraulics_us_per_step``): the run's recorded actuator forces and tip
+load replayed through the limit's loop on the plant's own model (MuJoCo alone: the 20 t machine's
+linkage constraint and base), and ``kernel.hydraulics_step`` alone on its recorded commands and
+cylinder lengths (the circuit: pumps, pilot stage, soft oil, leakage); CPU time, best of 5. The
+rest of a batch plant-step (``..._batch_us_per_step`` less the two) is the controller, seal
+friction, record row and the loop's gather and scatter.
+
 Ratios to the limit (``..._limit_ratio`` = rate / ``bare_limit_per_s``):
 ``single_closed_loop_limit_ratio``, ``batch_limit_ratio`` (N = 256), ``machine_limit_ratio``
 and ``machine20t_limit_ratio`` (the machines' batches). Cost ratios of a plant-step in the
@@ -65,6 +73,7 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 from excavator_mj.plant import batch_loop as bl  # noqa: E402
+from excavator_mj.plant import kernel as kn  # noqa: E402
 from excavator_mj.plant.batch import BatchSimulator  # noqa: E402
 from excavator_mj.plant.sim import Simulator  # noqa: E402
 from excavator_mj.synthesis.controllers import make_controller  # noqa: E402
@@ -89,6 +98,51 @@ def bare_steps(mptr, dptr, ctrl_ad, xfrc_ad, forces, fext):
             bl._mj_step1(mptr[s], dptr[s])
             bl._mj_step2(mptr[s], dptr[s])
     return 0
+
+
+@numba.njit(cache=True, nogil=True)
+def hydraulics_replay(cmds, lengths, state, cyl, simc, status, out, cmd, h):
+    """The hydraulics kernel alone (``kernel.hydraulics_step``) on a run's recorded valve commands
+    and cylinder lengths, one plant: the same calls and the same states as in that run."""
+    for i in range(cmds.shape[0]):
+        for k in range(3):
+            cmd[0, k] = cmds[i, k]
+            h[0, k] = lengths[i, k]
+        kn.hydraulics_step(cmd, h, state, cyl, simc, status, out)
+    return status[0]
+
+
+def split_costs(sim, rec, q0, repeat=5):
+    """(MuJoCo, hydraulics) CPU microseconds per plant-step of one run ``rec`` on ``sim``: its
+    recorded actuator forces and tip load replayed through ``bare_steps`` on the plant's own model
+    (MuJoCo's part, none of the plant work; the seal friction's Stribeck part is not in the
+    replayed forces, so the motion is the run's to about that), and ``hydraulics_replay`` on its
+    recorded commands and lengths; best of ``repeat``."""
+    m, info, hyd = sim.model, sim.info, sim.hydraulics
+    forces = np.ascontiguousarray(rec["force"] + sim.params.plant.viscous_friction * rec["hd"])
+    fext = np.ascontiguousarray(rec["f_ext"])
+    cmds, lengths = np.ascontiguousarray(rec["command"]), np.ascontiguousarray(rec["h"])
+    best_mj = best_hyd = float("inf")
+    for _ in range(repeat):
+        sim.set_state(q0)
+        d = mujoco.MjData(m)
+        d.qpos[:] = sim.data.qpos
+        mujoco.mj_forward(m, d)
+        mptr, dptr = np.array([m._address], dtype=np.int64), np.array([d._address], dtype=np.int64)
+        ctrl_ad = np.array([d.ctrl.ctypes.data], dtype=np.int64)
+        xfrc_ad = np.array([d.xfrc_applied[info.bucket_body].ctypes.data], dtype=np.int64)
+        c0 = time.process_time()
+        bare_steps(mptr, dptr, ctrl_ad, xfrc_ad, forces, fext)
+        best_mj = min(best_mj, time.process_time() - c0)
+        hyd.reset(lengths[0].tolist(), rec["force"][0].tolist())
+        state, status = hyd.state.copy(), np.zeros(1, dtype=np.int64)
+        scratch = [np.zeros((1, 3)) for _ in range(3)]
+        c0 = time.process_time()
+        code = hydraulics_replay(cmds, lengths, state, hyd.cyl, hyd.simc, status, *scratch)
+        best_hyd = min(best_hyd, time.process_time() - c0)
+        assert code == 0, kn.status_message(int(code))
+    n = len(forces)
+    return round(1e6 * best_mj / n, 2), round(1e6 * best_hyd / n, 2)
 
 
 _SECTIONS: dict = {}
@@ -236,6 +290,9 @@ def main():
     # rocking base), P + FF of the paper design on the paper path, the same seconds
     pdes = load_design("paper.toml")
     plants = {"paper": (sim, ref, load)}
+    prec = sim.run(a.duration, q0=ref.theta[0], controller=make_controller("p+ff", pdes, reference=ref, period=pdes.period),
+                   f_ext=load)
+    out["paper_mujoco_us_per_step"], out["paper_hydraulics_us_per_step"] = split_costs(sim, prec, ref.theta[0])
     for preset, pname in (("machine", "paper_circuit"), ("machine20t", "machine")):
         mscn = machine_scenario(scn, pname)
         msim = Simulator(scenario_params(mscn))
@@ -246,13 +303,17 @@ def main():
         def machine_loop():
             c = make_controller("p+ff", pdes, reference=mref, period=pdes.period)
             c0, w0 = time.process_time(), time.perf_counter()
-            msim.run(a.duration, q0=mref.theta[0], controller=c, f_ext=mload)
-            return time.process_time() - c0, time.perf_counter() - w0
+            mrec = msim.run(a.duration, q0=mref.theta[0], controller=c, f_ext=mload)
+            return time.process_time() - c0, time.perf_counter() - w0, mrec
 
         machine_loop()  # compile its kernels outside the timing
         runs = [machine_loop() for _ in range(a.repeat)]
         out[f"{preset}_single_closed_loop_per_s"] = round(steps / min(r[0] for r in runs))
         out[f"{preset}_single_closed_loop_wall_per_s"] = round(steps / min(r[1] for r in runs))
+        # where a plant-step's time goes: MuJoCo's step on this model and the hydraulics kernel,
+        # each alone on this run's recorded inputs
+        out[f"{preset}_mujoco_us_per_step"], out[f"{preset}_hydraulics_us_per_step"] = split_costs(
+            msim, runs[-1][2], mref.theta[0])
     # what the linkage and the base cost: the 20 t machine's step over the same circuit's
     out["machine20t_over_machine_cost"] = round(out["machine_single_closed_loop_per_s"]
                                                 / out["machine20t_single_closed_loop_per_s"], 3)
