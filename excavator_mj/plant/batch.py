@@ -41,6 +41,7 @@ from . import kernel as kn
 from .hydraulics import HydraulicCylinders
 from .params import Params, check_pilot_delay, default_params
 from .record import COLUMNS, Record
+from .terrain import DigLoad
 from .sim import NOISE_CHUNK, NOISE_STREAM, Sensors, Simulator, check_step_count, run_meta
 
 FINISHED = bl.FINISHED  # status of a simulation that reached its duration
@@ -278,12 +279,22 @@ class BatchSimulator:
         # the set-up reads and writes the shared Simulators (holding forces, poses) and the
         # shared controllers (also those of other batches running in other threads): one shard
         # at a time; the stepping below runs in parallel
+        digs = [k for k, load in enumerate(loads) if isinstance(load, DigLoad)]
+        if len({id(loads[k]) for k in digs}) < len(digs):
+            raise UserError("loads: every dig member needs its own DigLoad (its terrain, fill and log)")
+        models = [sim.model for sim in sims]
         with _SETUP_LOCK:
             # -- start state: holding pressures at q0 against gravity and the load at t = 0
             tables = np.zeros((n, nmax + 1, 2))
             has_load = np.zeros(n, dtype=bool)
             for k, load in enumerate(loads):
-                if load is not None:
+                if isinstance(load, DigLoad):  # a state-dependent load the compiled loop steps (DigMembers)
+                    has_load[k] = True
+                    if load.body >= 0:  # the fill's mass goes into this member's own model
+                        models[k] = copy.deepcopy(sims[k].model)
+                        load.bind_model(models[k])
+                    tables[k, 0] = _dig_probe(sims[k], q0[k], load)
+                elif load is not None:
                     tab = np.asarray(load.tabulate(np.arange(steps[k] + 1) * dt), dtype=float)
                     if tab.shape != (steps[k] + 1, 2) or not np.all(np.isfinite(tab)):
                         raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
@@ -373,7 +384,6 @@ class BatchSimulator:
                 if commands.ndim != 3 or commands.shape[0] != n or commands.shape[1] < nmax + 1 or commands.shape[2] != 3:
                     raise UserError(f"commands: expected ({n}, >= {nmax + 1}, 3) valve commands, got {commands.shape}")
         # -- one MjData per simulation, stepped by the compiled loop (batch_loop.run_steps)
-        models = [sim.model for sim in sims]
         datas = []
         for k, m in enumerate(models):
             d = mujoco.MjData(m)
@@ -414,6 +424,7 @@ class BatchSimulator:
         keep = np.asarray(cols[0], dtype=np.int64) if compact else np.zeros(0, dtype=np.int64)
         forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into each MjData's ctrl
         noisy = row is not None
+        dig = DigMembers(loads, datas, sims) if digs else None
         # blocks of steps between returns to Python (an abandoned run ends within one block); a
         # block with noisy sensors stays inside one chunk of noise rows (Sensors.row draws it)
         i = 0
@@ -424,12 +435,22 @@ class BatchSimulator:
                 k0 = -(-i // ratio)  # the first controller sample at or after step i
                 row_base = k0 - row(k0)
                 end = min(end, (row_base + NOISE_CHUNK) * ratio)
-            left = bl.run_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
-                                ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
-                                sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row,
-                                H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc,
-                                forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping, compact,
-                                rec, keep, rows)
+            if dig is None:
+                left = bl.run_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
+                                    ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
+                                    sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end,
+                                    hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl,
+                                    simc, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping,
+                                    compact, rec, keep, rows)
+            else:
+                left = bl.run_dig_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t,
+                                        has_commands, ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state,
+                                        hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period,
+                                        ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat,
+                                        ten_len, ten_vel, cyl, simc, forces, use_friction, tables, tip, com, xfrc,
+                                        rec_view, damping, compact, rec, keep, rows, dig.dad, dig.dsz, dig.dpar, dig.dn,
+                                        dig.anchors, dig.tipvel)
+                dig.sync()
             i = end
             if left == 0:
                 break
@@ -450,6 +471,106 @@ class BatchSimulator:
                 record.meta["status"] = errors[k]
             out.append(BatchResult(record, errors[k]))
         return out
+
+
+def _dig_probe(sim: Simulator, q0, load) -> tuple[float, float]:
+    """The dig load's call at t = 0 before the run (``Simulator.run``'s probe: the tip at the
+    start pose at rest, the bucket angle of that pose), its force the start's holding load."""
+    sim.set_state(q0)
+    tip = sim.data.site_xpos[sim.info.tip_site]
+    qpos = load.qpos
+    if qpos.shape == (3,):  # the angle of this plant at q0, whichever MjData the load was made with
+        j0 = sim.info.joint_qpos[0]
+        load.qpos = sim.data.qpos[j0:j0 + 3]
+    try:
+        fx, fz = load(0.0, (tip[0], tip[2]), (0.0, 0.0))
+    finally:
+        load.qpos = qpos
+    return float(fx), float(fz)
+
+
+def _address(a, shape=None) -> int:
+    """The data address of a C-contiguous float64 array (of ``shape``) the compiled loop reads."""
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+            and (shape is None or a.shape == tuple(shape))):
+        raise ValueError(f"dig member: expected a C-contiguous float64 array{'' if shape is None else f' {shape}'}, "
+                         f"got {getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
+    return a.ctypes.data
+
+
+class DigMembers:
+    """The dig members of a shard (loads that are ``terrain.DigLoad``s) as the compiled loop
+    reads them (``batch_loop.run_dig_steps``): per member the addresses of its load's arrays
+    (state, log, point of action, fill-mass arrays), its terrain's heights, its soil's tables,
+    its model's bucket-body arrays and its MjData's joint anchors, with their sizes and the
+    scalar parameters. The loop works on those arrays in place, so after the run each
+    ``DigLoad`` is what its single run leaves (``log``, ``metrics()``, ``dig.terrain``). The
+    arrays must stay alive while the loop runs: the loads and MjData of the shard hold them."""
+
+    def __init__(self, loads, datas, sims):
+        n = len(loads)
+        self.loads = loads
+        self.dad = np.zeros((n, bl.NDIGADDR), dtype=np.int64)
+        self.dsz = np.zeros((n, bl.NDIGSIZE), dtype=np.int64)
+        self.dpar = np.zeros((n, bl.NDIGPAR))
+        self.dn = np.zeros(n, dtype=np.int64)
+        self.anchors = np.zeros((n, 3, 3))
+        self.tipvel = np.zeros((n, 2))
+        for k, ld in enumerate(loads):
+            if not isinstance(ld, DigLoad):
+                continue
+            dig = ld.dig
+            x0, dx, width, cap, spill, tab, grid, v0, slope_len, ext, tool = ld._args
+            j = sims[k].info.joint_id[0]
+            anchors = datas[k].xanchor[j:j + 3]
+            bm, bip, bin_, biq = ld._arrays
+            a = self.dad[k]
+            a[bl.DA_STATE] = _address(dig.state)
+            a[bl.DA_H] = _address(dig.terrain.h)
+            a[bl.DA_TAB] = _address(tab)
+            a[bl.DA_EXT] = _address(ext, tab.shape[:3] + (3,))
+            a[bl.DA_GRID] = _address(grid)
+            a[bl.DA_TOOL] = _address(tool)
+            a[bl.DA_LOG] = _address(ld._log)
+            a[bl.DA_EXTRA] = _address(ld.extra)
+            a[bl.DA_POINT] = _address(ld.application_point, (1, 3))
+            a[bl.DA_EMPTY] = _address(ld.empty)
+            a[bl.DA_FILLCOM] = _address(ld.fill_com, (3,))
+            a[bl.DA_APPLIED] = _address(ld._applied, (1,))
+            a[bl.DA_BMASS] = _address(bm)
+            a[bl.DA_BIPOS] = _address(bip, (bm.shape[0], 3))
+            a[bl.DA_BINERTIA] = _address(bin_, (bm.shape[0], 3))
+            a[bl.DA_BIQUAT] = _address(biq, (bm.shape[0], 4))
+            a[bl.DA_ANCHOR] = _address(anchors, (3, 3))
+            a[bl.DA_ANGLES] = _address(ld.angles)
+            z = self.dsz[k]
+            z[bl.DS_ON] = 1
+            z[bl.DS_NODES] = dig.terrain.h.shape[0]
+            z[bl.DS_NA], z[bl.DS_ND], z[bl.DS_NS] = tab.shape[:3]
+            if tab.shape[3] != 2 or grid.shape != (9,):
+                raise ValueError("dig member: the soil table must be (na, nd, ns, 2) on a 9-entry grid")
+            z[bl.DS_LOGROWS] = ld._log.shape[0]
+            if ld._log.shape[1] != 7:
+                raise ValueError("dig member: the load's log must have 7 columns")
+            z[bl.DS_EXTRAROWS] = ld.extra.shape[0]
+            z[bl.DS_NBODY] = bm.shape[0]
+            z[bl.DS_BODY] = ld.body
+            z[bl.DS_ACTUAL] = 1 if ld.qpos.shape == (3,) else 0
+            z[bl.DS_ANGLES] = ld.angles.shape[0]
+            z[bl.DS_STATE], z[bl.DS_GRID], z[bl.DS_TOOL], z[bl.DS_EMPTY] = (dig.state.shape[0], grid.shape[0],
+                                                                           tool.shape[0], ld.empty.shape[0])
+            p = self.dpar[k]
+            p[[bl.DP_X0, bl.DP_DX, bl.DP_WIDTH, bl.DP_CAP, bl.DP_SPILL, bl.DP_V0, bl.DP_SLOPELEN]] = (
+                x0, dx, width, cap, spill, v0, slope_len)
+            p[bl.DP_EXTRAPER], p[bl.DP_SMAX], p[bl.DP_DENSITY] = ld.extra_period, ld.s_max, ld.density
+            p[bl.DP_ASPECT], p[bl.DP_ANGLEPER] = ld.aspect, ld.period
+            self.dn[k] = ld._n  # the rows its probe at t = 0 logged
+
+    def sync(self) -> None:
+        """Each load's count of logged rows after a block of steps."""
+        for k, ld in enumerate(self.loads):
+            if isinstance(ld, DigLoad):
+                ld._n = int(self.dn[k])
 
 
 class RecordBlocks:

@@ -35,6 +35,7 @@ from numba.extending import intrinsic
 
 from . import kernel as kn
 from .model import mujoco_library
+from .terrain import dig_step_filled
 
 FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
 #: the kernels' version this loop was compiled against (module docstring): issue 18 item 4, the pilot stage
@@ -191,6 +192,153 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
                 x = _f64(ad[s, AD_XFRC])
                 for k in range(6):
                     x[k] = xfrc[s, k]
+            _mj_step2(mptr[s], dptr[s])
+            if _unstable(ad, s):
+                status[s] = kn.UNSTABLE
+                fail_step[s] = i
+                rows[s] = i + 1
+                active[s] = False
+                continue
+            running += 1
+        if running == 0:
+            return 0
+    return running
+
+
+# -- digging inside the loop (issue 20 item 4): the soil, terrain and fill of each dig member ----------
+# Each dig member's arrays (its DigLoad's state, log and point, its terrain's heights, its soil's
+# tables, the bucket body's inertial arrays of its own MjModel, its MjData's joint anchors) are
+# read and written in place through their addresses (``plant.batch.DigMembers``), one table row
+# per member: no Python and no allocation per step.
+(DA_STATE, DA_H, DA_TAB, DA_EXT, DA_GRID, DA_TOOL, DA_LOG, DA_EXTRA, DA_POINT, DA_EMPTY, DA_FILLCOM, DA_APPLIED,
+ DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES) = range(18)
+NDIGADDR = 18
+# integer sizes: dig member?, terrain nodes, the soil table's (alpha, depth, slope) nodes, log rows,
+# extra-load rows, bodies of the model, the bucket body, whether the soil sees the actual bucket
+# angle (else the angle table, DA_ANGLES, of DS_ANGLES rows), the state / grid / tool / empty sizes
+(DS_ON, DS_NODES, DS_NA, DS_ND, DS_NS, DS_LOGROWS, DS_EXTRAROWS, DS_NBODY, DS_BODY, DS_ACTUAL, DS_ANGLES,
+ DS_STATE, DS_GRID, DS_TOOL, DS_EMPTY) = range(15)
+NDIGSIZE = 15
+# float parameters: Digging's (x0, dx, width, bank capacity, spill length, v0, slope length), the
+# extra load's period, s_max, the soil's density, the fill box's aspect, the angle table's period
+(DP_X0, DP_DX, DP_WIDTH, DP_CAP, DP_SPILL, DP_V0, DP_SLOPELEN, DP_EXTRAPER, DP_SMAX, DP_DENSITY, DP_ASPECT,
+ DP_ANGLEPER) = range(12)
+NDIGPAR = 12
+
+
+@numba.njit(**kn._JIT)
+def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext):
+    """Member s's dig load at time ``t`` (``terrain.DigLoad.__call__``'s kernel,
+    ``dig_step_filled``, on its own arrays): the tip velocity from its joint anchors (as
+    ``Simulator.run`` computes it), the soil force into ``fext[s]``; its log row, terrain cut,
+    fill and the bucket's mass in its model as the single run leaves them."""
+    an = numba.carray(_f64(dad[s, DA_ANCHOR]), (3, 3))
+    for k in range(3):
+        for c in range(3):
+            anchors[s, k, c] = an[k, c]
+    kn.tip_velocity(tip[s:s + 1], anchors[s:s + 1], qvel[s:s + 1], tipvel[s:s + 1])
+    state = numba.carray(_f64(dad[s, DA_STATE]), (dsz[s, DS_STATE],))
+    h = numba.carray(_f64(dad[s, DA_H]), (dsz[s, DS_NODES],))
+    na, nd, ns = dsz[s, DS_NA], dsz[s, DS_ND], dsz[s, DS_NS]
+    tab = numba.carray(_f64(dad[s, DA_TAB]), (na, nd, ns, 2))
+    ext = numba.carray(_f64(dad[s, DA_EXT]), (na, nd, ns, 3))
+    grid = numba.carray(_f64(dad[s, DA_GRID]), (dsz[s, DS_GRID],))
+    tool = numba.carray(_f64(dad[s, DA_TOOL]), (dsz[s, DS_TOOL],))
+    log = numba.carray(_f64(dad[s, DA_LOG]), (dsz[s, DS_LOGROWS], 7))
+    extra = numba.carray(_f64(dad[s, DA_EXTRA]), (dsz[s, DS_EXTRAROWS], 2))
+    point = numba.carray(_f64(dad[s, DA_POINT]), (1, 3))
+    empty = numba.carray(_f64(dad[s, DA_EMPTY]), (dsz[s, DS_EMPTY],))
+    fill_com = numba.carray(_f64(dad[s, DA_FILLCOM]), (3,))
+    applied = numba.carray(_f64(dad[s, DA_APPLIED]), (1,))
+    nb = dsz[s, DS_NBODY]
+    bmass = numba.carray(_f64(dad[s, DA_BMASS]), (nb,))
+    bipos = numba.carray(_f64(dad[s, DA_BIPOS]), (nb, 3))
+    binertia = numba.carray(_f64(dad[s, DA_BINERTIA]), (nb, 3))
+    biquat = numba.carray(_f64(dad[s, DA_BIQUAT]), (nb, 4))
+    angles = numba.carray(_f64(dad[s, DA_ANGLES]), (dsz[s, DS_ANGLES],))
+    q = qpos[s] if dsz[s, DS_ACTUAL] != 0 else qpos[s, 0:0]  # empty: the angle table
+    p = dpar[s]
+    fx, fz, dn[s] = dig_step_filled(state, h, p[DP_X0], p[DP_DX], p[DP_WIDTH], p[DP_CAP], p[DP_SPILL], tab, grid,
+                                    p[DP_V0], p[DP_SLOPELEN], ext, tool, tip[s, 0], tip[s, 2], tipvel[s, 0],
+                                    tipvel[s, 1], t, q, angles, p[DP_ANGLEPER], log, dn[s], extra, p[DP_EXTRAPER],
+                                    p[DP_SMAX], point, empty, fill_com, p[DP_DENSITY], p[DP_ASPECT], applied, bmass,
+                                    bipos, binertia, biquat, dsz[s, DS_BODY])
+    fext[s, 0] = fx
+    fext[s, 1] = fz
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def run_dig_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
+                  ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
+                  active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx,
+                  iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, tables, tip, com,
+                  xfrc, rec, damping, compact, rec_kept, keep, rows, dad, dsz, dpar, dn, anchors, tipvel):
+    """:func:`run_steps` with dig members (``dsz[s, DS_ON]``): per step, after ``mj_step1``,
+    each running dig member's soil force (:func:`_dig_member`, the single run's ``DigLoad``
+    kernel on the same state) goes into its row of the load table ``tables[i]``, which
+    ``kernel.batch_step`` applies and records like a tabulated load; the wrench is then
+    re-applied at the member's point of action (the blade's centre of pressure,
+    ``kernel.apply_tip_force`` as ``Simulator.run`` calls it). The dig load reads only the state
+    after ``mj_step1`` and writes only its own arrays and its model's bucket body, which the
+    controller and hydraulics do not read, so computing it before them gives the single run's
+    numbers (one difference: a member the hydraulics stop at step i has logged and cut step i
+    too; its record ends before it). Arguments as :func:`run_steps` (every member has a load),
+    plus the dig tables (``plant.batch.DigMembers``)."""
+    n = status.shape[0]
+    running = 0
+    for i in range(i0, i1):
+        t = i * dt
+        for s in range(n):
+            if status[s] == 0:
+                _mj_step1(mptr[s], dptr[s])
+        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, True)
+        fext_i = tables[i]
+        for s in range(n):
+            if status[s] == 0 and dsz[s, DS_ON] != 0:
+                _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext_i)
+        if has_commands:
+            for s in range(n):
+                if open_loop[s] and status[s] == 0:
+                    for k in range(3):
+                        cmd[s, k] = commands_t[i, s, k]
+        control = any_closed and i % ratio == 0
+        sample_row = 0
+        if noisy and control:
+            sample_row = i // ratio - row_base
+        row_i = i
+        if compact:
+            row_i = 0
+        kn.batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
+                      active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
+                      nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, True,
+                      tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
+        for s in range(n):
+            if status[s] == 0 and dsz[s, DS_ON] != 0:
+                point = numba.carray(_f64(dad[s, DA_POINT]), (1, 3))
+                kn.apply_tip_force(fext_i[s:s + 1], point, com[s:s + 1], xfrc[s:s + 1])
+        running = 0
+        for s in range(n):
+            st = status[s]
+            if st == FINISHED:
+                continue
+            if st != 0:
+                if fail_step[s] < 0:
+                    fail_step[s] = i
+                    rows[s] = i
+                    active[s] = False
+                continue
+            if i == steps[s]:
+                status[s] = FINISHED
+                rows[s] = i + 1
+                active[s] = False
+                continue
+            c = _f64(ad[s, AD_CTRL])
+            for k in range(3):
+                c[k] = forces[s, k]
+            x = _f64(ad[s, AD_XFRC])
+            for k in range(6):
+                x[k] = xfrc[s, k]
             _mj_step2(mptr[s], dptr[s])
             if _unstable(ad, s):
                 status[s] = kn.UNSTABLE

@@ -269,17 +269,140 @@ def _golden(fun, lo, hi, iterations: int = 28):
         d_new = np.where(left, c, a + g * (b - a))
         c_new = np.where(left, b - g * (b - a), d)
         f_new = fun(np.where(left, c_new, d_new))
-        fd = np.where(left, fc, f_new)
-        fc = np.where(left, f_new, fd)
+        # left: the new d is the old c; right: the new c is the old d (this once read the updated
+        # fd, so a step to the right lost the old value: up to 0.5 deg off, 0.1-1 % in P)
+        fd, fc = np.where(left, fc, f_new), np.where(left, f_new, fd)
         c, d = c_new, d_new
     return 0.5 * (a + b)
 
 
-def _tabulate(alpha, depth, slope, soil: SoilParams, n_coarse: int = 361):
-    """beta* and N factors on the grid alpha (na,) x depth (nd,) x slope (ns,): per slope a
-    coarse grid over beta (0.5 deg) brackets the minimum of P, a golden-section search refines
-    it to ~1e-7 rad. Returns (beta* (na, nd, ns), N (4, na, nd, ns)); ``slope`` must contain a
-    level surface's 0 within its grid (every rake angle must have a wedge there)."""
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _nf(b, phi, sa, ca, cad, sad, t, ts, sb, cb, cbf):
+    """``n_factors`` at one (alpha, beta, slope), compiled, from the angles' sines and cosines
+    (``sa, ca`` of alpha, ``cad, sad`` the cosine and sine of alpha + delta, ``t`` the blade factor
+    1 / (sin alpha + cos alpha tan slope), ``ts`` = tan(slope), ``sb, cb`` of beta and
+    ``cbf = cot(beta + phi)``): (N_gamma, N_c, N_q, N_a), all +inf for an invalid wedge; the numpy
+    form's formulas (sin(alpha + beta) by its sum formula)."""
+    f = 1.0 / (sb - cb * ts)
+    den = cad + sad * cbf
+    sab = sa * cb + ca * sb
+    if not (den > 1e-9 and t > 0.0 and f > 0.0 and b > 0.0 and b + phi < math.pi and sab > 0.0):
+        return math.inf, math.inf, math.inf, math.inf
+    inv = 1.0 / den
+    return 0.5 * t * f * sab * inv, f * (sb + cb * cbf) * inv, (t * ca + f * cb) * inv, t * (sa - ca * cbf) * inv
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _p(b, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh):
+    """P / (w d) at failure angle b: gamma g d N_gamma + c N_c + q N_q + c_a N_a (inf: no wedge)."""
+    ng, nc, nq, na = _nf(b, phi, sa, ca, cad, sad, t, ts, math.sin(b), math.cos(b), 1.0 / math.tan(b + phi))
+    if not math.isfinite(ng):
+        return math.inf
+    return gd * ng + (c * nc + q * nq + cadh * na)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _vertex(x0, x1, x2, f0, f1, f2):
+    """The vertex of the parabola through (x_k, f_k), or NaN when it has none (not convex)."""
+    d1 = (f1 - f0) / (x1 - x0)
+    d2 = (f2 - f1) / (x2 - x1)
+    curv = (d2 - d1) / (x2 - x0)
+    if not (curv > 0.0 and math.isfinite(curv)):
+        return math.nan
+    return 0.5 * (x0 + x1) - d1 / (2.0 * curv)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _tabulate_kernel(alpha, depth, slope, beta, h, gam, c, q, cadh, phi, delta, B, N):
+    """``_tabulate``'s search, compiled: per (alpha, slope) the coarse grid ``beta`` (spacing
+    ``h``) of N factors, per depth the best node of P, then two parabolic steps (through the
+    three best nodes, then through the vertex and its neighbours h/16 away); a golden-section
+    search of 40 steps on the bracket where a parabola fails (e.g. at an edge of the wedges'
+    range). ``cadh``: the adhesion c_a."""
+    nb = beta.shape[0]
+    gw = np.empty(nb)
+    kc = np.empty(nb)
+    sbm = np.empty(nb)
+    cbm = np.empty(nb)
+    cbfm = np.empty(nb)
+    for m in range(nb):
+        sbm[m] = math.sin(beta[m])
+        cbm[m] = math.cos(beta[m])
+        cbfm[m] = 1.0 / math.tan(beta[m] + phi)
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    for j in range(slope.shape[0]):
+        ts = math.tan(slope[j])
+        for i in range(alpha.shape[0]):
+            a = alpha[i]
+            sa, ca, cad, sad = math.sin(a), math.cos(a), math.cos(a + delta), math.sin(a + delta)
+            t = 1.0 / (sa + ca * ts)
+            for m in range(nb):
+                ng, nc, nq, na = _nf(beta[m], phi, sa, ca, cad, sad, t, ts, sbm[m], cbm[m], cbfm[m])
+                if math.isfinite(ng):
+                    gw[m] = gam * ng
+                    kc[m] = c * nc + q * nq + cadh * na
+                else:
+                    gw[m] = math.inf
+                    kc[m] = math.inf
+            for k in range(depth.shape[0]):
+                dm = depth[k] if depth[k] > 1e-9 else 1e-9
+                gd = gam * dm
+                best = math.inf
+                kb = 0
+                for m in range(nb):
+                    v = dm * gw[m] + kc[m]
+                    if v < best:
+                        best = v
+                        kb = m
+                if not math.isfinite(best):
+                    B[i, k, j] = math.nan
+                    for r in range(4):
+                        N[r, i, k, j] = math.nan
+                    continue
+                lo = beta[kb - 1] if kb > 0 else beta[0] - 0.5 * h
+                hi = beta[kb + 1] if kb < nb - 1 else beta[nb - 1] + 0.5 * h
+                lo = lo if lo > 1e-9 else 1e-9
+                hi = hi if hi < math.pi - 1e-9 else math.pi - 1e-9
+                bs = math.nan
+                if 0 < kb < nb - 1:
+                    f0, f2 = dm * gw[kb - 1] + kc[kb - 1], dm * gw[kb + 1] + kc[kb + 1]
+                    b1 = _vertex(beta[kb - 1], beta[kb], beta[kb + 1], f0, best, f2)
+                    if lo < b1 < hi:
+                        e = h / 16.0
+                        p0 = _p(b1 - e, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                        p1 = _p(b1, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                        p2 = _p(b1 + e, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                        b2 = _vertex(b1 - e, b1, b1 + e, p0, p1, p2)
+                        if b1 - e < b2 < b1 + e:
+                            bs = b2
+                if not math.isfinite(bs):  # the edge of the wedges' range: golden section on the bracket
+                    x0, x1 = lo, hi
+                    xc, xd = x1 - g * (x1 - x0), x0 + g * (x1 - x0)
+                    fc = _p(xc, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                    fd = _p(xd, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                    for _ in range(40):
+                        if fc < fd:
+                            x1, xd, fd = xd, xc, fc
+                            xc = x1 - g * (x1 - x0)
+                            fc = _p(xc, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                        else:
+                            x0, xc, fc = xc, xd, fd
+                            xd = x0 + g * (x1 - x0)
+                            fd = _p(xd, phi, sa, ca, cad, sad, t, ts, gd, c, q, cadh)
+                    bs = 0.5 * (x0 + x1)
+                B[i, k, j] = bs
+                ng, nc, nq, na = _nf(bs, phi, sa, ca, cad, sad, t, ts, math.sin(bs), math.cos(bs),
+                                     1.0 / math.tan(bs + phi))
+                N[0, i, k, j] = ng
+                N[1, i, k, j] = nc
+                N[2, i, k, j] = nq
+                N[3, i, k, j] = na
+    return 0
+
+
+def _tabulate_numpy(alpha, depth, slope, soil: SoilParams, n_coarse: int = 361):
+    """The numpy form of :func:`_tabulate`'s search (golden-section search of 28 steps per node;
+    the reference the compiled one is tested against, tests/test_soil.py)."""
     phi, delta = soil.friction_angle, soil.tool_friction_angle
     beta, h = _beta_grid(n_coarse)
     B = np.empty((len(alpha), len(depth), len(slope)))
@@ -303,6 +426,21 @@ def _tabulate(alpha, depth, slope, soil: SoilParams, n_coarse: int = 361):
         B[:, :, j] = np.where(ok, b_star, np.nan)
         N[:, :, :, j] = n_factors(A, b_star, phi, delta, sl)
         N[:, ~ok, j] = np.nan
+    return B, N
+
+
+def _tabulate(alpha, depth, slope, soil: SoilParams, n_coarse: int = 361):
+    """beta* and N factors on the grid alpha (na,) x depth (nd,) x slope (ns,): per slope a
+    coarse grid over beta (0.5 deg) brackets the minimum of P, two parabolic steps refine it
+    to ~1e-9 rad (compiled, ``_tabulate_kernel``: 0.1 s a soil; the numpy form
+    ``_tabulate_numpy`` took 0.45-0.75 s). Returns (beta* (na, nd, ns), N (4, na, nd, ns)); ``slope`` must contain a
+    level surface's 0 within its grid (every rake angle must have a wedge there)."""
+    beta, h = _beta_grid(n_coarse)
+    B = np.empty((len(alpha), len(depth), len(slope)))
+    N = np.empty((4, *B.shape))
+    _tabulate_kernel(np.ascontiguousarray(alpha, dtype=float), np.ascontiguousarray(depth, dtype=float),
+                     np.ascontiguousarray(slope, dtype=float), beta, h, soil.unit_weight, soil.cohesion,
+                     soil.surcharge, soil.adhesion, soil.friction_angle, soil.tool_friction_angle, B, N)
     # a (rake, slope) pair without a wedge (a shallow blade under a falling surface never meets
     # it) takes the nearest slope that has one: the table is clamped in slope per rake angle
     bad = np.isnan(B).any(axis=1) | ~np.isfinite(N).all(axis=(0, 2))  # (na, ns)

@@ -629,6 +629,16 @@ class DigLoad:
         self._mass_args = (self.empty, self.fill_com, self.density, self.aspect, self._applied, *self._arrays,
                            self.body)
 
+    def bind_model(self, model) -> None:
+        """Write the fill's mass into ``model`` (a copy of the model the load was made for, same
+        bucket body) from now on: the batch engine gives each dig member its own model."""
+        if self.body < 0:
+            return
+        self.model = model
+        self._arrays = (model.body_mass, model.body_ipos, model.body_inertia, model.body_iquat)
+        self._mass_args = (self.empty, self.fill_com, self.density, self.aspect, self._applied, *self._arrays,
+                           self.body)
+
     @classmethod
     def from_reference(cls, dig: Digging, reference, dt: float, **kwargs) -> "DigLoad":
         """For a dig reference (``trajectory.dig_cycle``) run at physics step ``dt`` (keywords

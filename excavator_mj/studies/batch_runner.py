@@ -11,6 +11,7 @@ steps our stacked linear controllers only), with the same metrics.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -27,6 +28,7 @@ from ..errors import UserError
 from ..plant.batch import BatchSimulator
 from ..synthesis.controllers import make_controller
 from ..synthesis.design import load_design
+from ..task.kinds import DIG_METRIC_FIELDS, TASK_KINDS, single_loop_only, task_kind
 from ..task.metrics import METRIC_FIELDS, add_tipping_margin, metrics
 from ..task.runner import USER_KIND, USER_REFERENCE_PERIOD, TaskRun, build_load, build_reference, run_task
 from ..task.scenario import default_design, scenario_params
@@ -59,7 +61,8 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
             return run_tasks([(scn, controller, name) for scn in scns], nthread=nthread, chunk=chunk,
                              keep_records=keep_records, progress=progress)
         return _run_vectorized(scns, controller, name, nthread, chunk, keep_records, progress)
-    user = [i for i, (_, kind, _) in enumerate(cases) if kind is not None and not isinstance(kind, str)]
+    user = [i for i, (scn, kind, _) in enumerate(cases)
+            if (kind is not None and not isinstance(kind, str)) or single_loop_only(scn)]
     if user:
         ours = [i for i in range(len(cases)) if i not in set(user)]
         inner = None if progress is None else (lambda d, _total: progress(d, len(cases)))
@@ -67,7 +70,10 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
                                         keep_records=keep_records, progress=inner))) if ours else {}
         for i in user:
             scn, ctl, name = cases[i]
-            r = run_task(scn, controller=ctl, label=name)
+            if ctl is None or isinstance(ctl, str):  # ours on a task the batch engine does not run (soil.estimate)
+                r = run_task(scn, kind=ctl, design=name)
+            else:
+                r = run_task(scn, controller=ctl, label=name)
             if not keep_records:
                 r.record = None
             done[i] = r
@@ -116,6 +122,9 @@ def _run_vectorized(scns, factory, name, nthread, chunk, keep_records, progress)
     """``run_tasks`` with a vectorised controller: chunk by chunk, each on one batch whose shards
     (on ``nthread`` threads) each get one controller, ``factory(references)``."""
     kind, label = USER_KIND, f"{USER_KIND} ({name})"
+    if any(task_kind(scn) is not TASK_KINDS["line"] for scn in scns):
+        raise UserError(f"controller {name}: a vectorised controller runs on the batch engine's session, which does "
+                        "not dig yet (a dig case: give a per-scenario controller)")
     out: list[TaskRun] = []
     for lo in range(0, len(scns), max(1, int(chunk))):
         part = scns[lo:lo + max(1, int(chunk))]
@@ -196,19 +205,31 @@ def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, aba
     items = []
     for k, (scn, kind, design) in enumerate(part):
         ref, ctl = shared.get(scn, kind, design, params[k], batch.sims[k])
-        items.append((ref, ctl, build_load(scn, ref, batch.sims[k].dt)))
+        task = task_kind(scn)  # the line's harmonic load (build_load), or the dig cycle's DigLoad
+        items.append((ref, ctl, task.load(scn, ref, batch.sims[k]), task))
+    fields = None
+    if not keep_records:  # the metrics' fields (+ what a dig run's supply energy reads)
+        fields = METRIC_FIELDS + (DIG_METRIC_FIELDS if any(it[3] is not TASK_KINDS["line"] for it in items) else ())
     t0 = time.perf_counter()
     metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": f"{kind} ({design})",
               "design": design, "reference": it[0].description} for (scn, kind, design), it in zip(part, items)]
     results = batch.run([it[0].duration for it in items], q0=[it[0].theta[0] for it in items],
                         controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas,
-                        fields=None if keep_records else METRIC_FIELDS, abandon=abandon)
+                        fields=fields, abandon=abandon)
     wall = (time.perf_counter() - t0) / len(part)
     out = []
     for k, ((scn, kind, design), it, res, meta) in enumerate(zip(part, items, results, metas)):
-        m = metrics(res.record, it[0], kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
-        add_tipping_margin(m, res.record, batch.sims[k])
+        ref, _, load, task = it
+        m = metrics(res.record, ref, kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
+        sim = batch.sims[k]
+        if getattr(load, "model", None) is not None and load.model is not sim.model:
+            sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it, as run_task measures
+            sim.model = load.model
+        add_tipping_margin(m, res.record, sim)
+        if res.record.n_samples >= 2:  # the kind's numbers (a dig run's: its fields, fill, energy; run_task's)
+            m.update(task.finish(res.record, ref, load, wall))
         if res.error:
             m["error"] = res.error
-        out.append(TaskRun(meta["label"], kind, design, res.record if keep_records else None, it[0], m, res.error))
+        out.append(TaskRun(meta["label"], kind, design, res.record if keep_records else None, ref, m, res.error,
+                           dig=task.outcome(load)))
     return out

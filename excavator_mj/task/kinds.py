@@ -15,6 +15,7 @@ its own load and the numbers it adds to the task metrics, so the closed-loop run
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -108,19 +109,42 @@ def task_kind(scn: dict) -> LineTask:
     return TASK_KINDS[scn.get("trajectory", {}).get("kind", "line")]
 
 
+#: the record fields a dig run's metrics read beyond ``metrics.METRIC_FIELDS`` (the supply energy)
+DIG_METRIC_FIELDS = ("spool", "q1", "q2", "p_supply", "q_pump")
+
+
+def single_loop_only(scn: dict) -> bool:
+    """Whether a case runs on the single-run loop even for our controllers: a dig cycle with
+    ``soil.estimate`` (its estimate replays the run on the run's own simulator); every other
+    dig case runs on the batch engine (``plant.batch.DigMembers``)."""
+    if task_kind(scn) is not TASK_KINDS["dig"]:
+        return False
+    return bool((scn.get("soil") or {}).get("estimate", False))
+
+
 _SOIL_MODELS: dict = {}  # soil table key -> SoilModel (its FEE tables take ~0.5 s to build; a few kept)
+_SOIL_LOCK = threading.Lock()  # the batch runner's chunks build their loads in threads
 
 
 def soil_model(soil_cfg: dict | None):
-    """The ``SoilModel`` of a scenario's ``[soil]`` table, built once per distinct table."""
+    """The ``SoilModel`` of a scenario's ``[soil]`` table, built once per distinct table (the
+    last ``SOIL_CACHE`` kept)."""
     from ..plant.soil import soil_model_from_config
 
     key = tuple(sorted((k, repr(v)) for k, v in (soil_cfg or {}).items()))
-    if key not in _SOIL_MODELS:
-        while len(_SOIL_MODELS) >= 8:
-            _SOIL_MODELS.pop(next(iter(_SOIL_MODELS)))
-        _SOIL_MODELS[key] = soil_model_from_config(soil_cfg)
-    return _SOIL_MODELS[key]
+    with _SOIL_LOCK:
+        model = _SOIL_MODELS.get(key)
+    if model is None:
+        model = soil_model_from_config(soil_cfg)  # outside the lock: two threads build two soils at once
+        with _SOIL_LOCK:
+            model = _SOIL_MODELS.setdefault(key, model)
+            while len(_SOIL_MODELS) > SOIL_CACHE:
+                _SOIL_MODELS.pop(next(iter(_SOIL_MODELS)))
+    return model
+
+
+#: soil models kept by :func:`soil_model` (a chunk of a soil study holds up to its chunk size at once)
+SOIL_CACHE = 16
 
 
 def build_digging(scn: dict):
