@@ -46,7 +46,10 @@ and ``machine20t_limit_ratio`` (the machines' batches). Cost ratios of a plant-s
 batch under P + FF: ``machine_over_paper_batch_cost``, ``machine20t_over_paper_batch_cost``.
 Kept from before: ``single_closed_loop_ratio`` (single run / bare Python ``mj_step``),
 ``batch_ratio`` (batch at the largest N / bare ``Batch.step``), ``machine20t_over_machine_cost``,
-``machine20t_over_paper_cost`` (single runs). ``vector_env_ratio`` (``_wall``): the Gymnasium
+``machine20t_over_paper_cost`` (single runs). ``batch_dig_ratio`` (``_wall``): the batch engine
+digging (``batch_dig_N_per_s``: N = ``--dig-n`` plants of scenarios/dig.toml's whole 12.5 s cycle in
+loam, tuned H-inf DOB, each its own terrain, fill and bucket mass) over the paper task's batch at that
+N (issue 20 item 4's target: >= 0.5). ``vector_env_ratio`` (``_wall``): the Gymnasium
 vector env's plant-step rate at the largest N (``vector_env_N_per_s``: ``excavator_mj/Track-v0``,
 20 ms actions, the same seconds; needs the ``[rl]`` extra, else absent) over the batch closed
 loop's at that N. ``bench_cpu_s`` / ``bench_wall_s``: the whole
@@ -59,6 +62,7 @@ import gc
 import json
 import os
 import time
+from pathlib import Path
 
 _T0 = (time.process_time(), time.perf_counter())
 
@@ -79,6 +83,7 @@ from excavator_mj.plant.sim import Simulator  # noqa: E402
 from excavator_mj.synthesis.controllers import make_controller  # noqa: E402
 from excavator_mj.synthesis.design import load_design  # noqa: E402
 from excavator_mj.task import runner  # noqa: E402
+from excavator_mj.task.kinds import build_dig_load  # noqa: E402
 from excavator_mj.task.scenario import load_scenario, machine_scenario, scenario_params  # noqa: E402
 
 
@@ -174,6 +179,7 @@ def main():
     ap.add_argument("--threads", type=int, default=0, help="batch threads (0: all CPUs)")
     ap.add_argument("--sizes", default="1,16,256", help="batch sizes N")
     ap.add_argument("--machine-n", type=int, default=16, help="batch size of the machines' (and paper P + FF) batches")
+    ap.add_argument("--dig-n", type=int, default=16, help="batch size of the dig cycle's batch (one of --sizes)")
     a = ap.parse_args()
     sizes = [int(s) for s in a.sizes.split(",")]
     nthread = a.threads or os.cpu_count()
@@ -361,6 +367,34 @@ def main():
         # on this VM), the later ones reuse it (plant.batch.RecordBlocks)
         out[f"batch_closed_loop_{n}_first_run_per_s"] = round(n * steps / runs[0][0])
         section(f"batch_{n}")
+
+    # digging on the batch engine (issue 20 item 4): N = --dig-n plants of the whole dig cycle
+    # (scenarios/dig.toml, loam, 12.5 s: approach, penetrate, drag, curl, lift, hold) under the
+    # same controller and design, each with its own terrain, fill and bucket mass in the compiled
+    # loop; its plant-step rate over the paper task's batch at the same N (batch_closed_loop_N)
+    dn = a.dig_n
+    dscn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "dig.toml", {})
+    if f"batch_closed_loop_{dn}_per_s" in out:
+        dbatch = BatchSimulator([scenario_params(dscn)] * dn, nthread=nthread)
+        dref = runner.build_reference(dscn, dbatch.sims[0], des.period)
+
+        def run_dig():
+            ctls = [make_controller("p+ff+hinf-dob", des, reference=dref, period=des.period) for _ in range(dn)]
+            loads = [build_dig_load(dscn, dref, dbatch.sims[0]) for _ in range(dn)]
+            c0, w0 = time.process_time(), time.perf_counter()
+            res = dbatch.run(dref.duration, q0=np.tile(dref.theta[0], (dn, 1)), controllers=ctls, loads=loads)
+            assert all(r.error is None for r in res), res[0].error
+            return time.process_time() - c0, time.perf_counter() - w0, res[0].record.n_samples - 1
+
+        runs = [run_dig() for _ in range(big_repeat)]
+        del dbatch
+        gc.collect()
+        dsteps = runs[0][2]
+        out[f"batch_dig_{dn}_per_s"] = round(dn * dsteps / min(r[0] for r in runs))
+        out[f"batch_dig_{dn}_wall_per_s"] = round(dn * dsteps / min(r[1] for r in runs))
+        out["batch_dig_ratio"] = round(out[f"batch_dig_{dn}_per_s"] / out[f"batch_closed_loop_{dn}_per_s"], 3)
+        out["batch_dig_ratio_wall"] = round(out[f"batch_dig_{dn}_wall_per_s"] / out[f"batch_closed_loop_{dn}_wall_per_s"], 3)
+        section(f"batch_dig_{dn}")
 
     # the Gymnasium vector env (issue 19 item 4, excavator_mj/rl): N = 256 plants of the paper task on
     # the batch engine, one action per 20 ms (a P action on the observed reference, numpy on all
