@@ -30,3 +30,39 @@ def assert_batch_equals_singles(variants, duration, command, dt=5e-4):
         for name in single:
             assert np.array_equal(single[name], r.record[name], equal_nan=True), name
     return singles
+
+
+#: control/tuned.toml as it was when the record digests of the tests were taken (hand-tuned; the shipped file was
+#: re-tuned on the paper line's train split since, docs/benchmark.md): the digest pins this design
+HAND_TUNED = """name = "tuned (hand)"
+rate_hz = 1000.0
+gamma_margin = 1.05
+plants = "inline"
+[weights]
+W1 = { num = [0.5, 8.0], den = [1.0, 0.008] }
+W2 = { num = [0.01], den = [1.0] }
+[classical_dob]
+bandwidth_rad_s = 16.0
+order = 2
+[boom]
+kp = 15.0
+plant = { num = [5.4], den = [1.0, 15.0, 0.04] }
+W1 = { num = [0.5, 3.0], den = [1.0, 0.003] }
+W2 = { num = [1.0, 8.0], den = [1.0, 80.0] }
+classical_dob = { bandwidth_rad_s = 7.0, order = 3 }
+[arm]
+kp = 10.0
+plant = { num = [5.0], den = [1.0, 10.0, 0.5] }
+[bucket]
+kp = 15.0
+plant = { num = [16.0], den = [1.0, 34.0, 0.8] }
+"""
+
+
+def hand_tuned_design():
+    """:data:`HAND_TUNED` as a Design (the digest tests of the paper task pin it)."""
+    import tomllib
+
+    from excavator_mj.synthesis.design import parse_design
+
+    return parse_design(tomllib.loads(HAND_TUNED), "hand_tuned.toml")

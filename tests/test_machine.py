@@ -83,8 +83,10 @@ def test_paper_preset_reproduces_todays_records_exactly():
     from excavator_mj.task.scenario import load_scenario, scenario_params
 
     assert _digest(Simulator(LEGACY).run(1.5, command=_today_cmd)) == TODAY["open_loop_reversals"]
+    from record_checks import hand_tuned_design
+
     scn = load_scenario(None, {"plant.hydraulic_substeps": 0})
-    des = load_design("tuned.toml")
+    des = hand_tuned_design()  # the design the digest was taken with (tuned.toml before its re-tune)
     sim = Simulator(scenario_params(scn))
     ref = runner.build_reference(scn, sim, des.period)
     ctl = make_controller("p+ff+hinf-dob", des, reference=ref, period=des.period)

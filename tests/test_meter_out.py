@@ -16,7 +16,7 @@ from excavator_mj.plant import kernel as kn
 from excavator_mj.plant.batch import BatchSimulator
 from excavator_mj.plant.params import load_params
 from excavator_mj.plant.sim import Simulator
-from record_checks import assert_batch_equals_singles, metering_openings
+from record_checks import assert_batch_equals_singles, hand_tuned_design, metering_openings
 
 J = ("boom", "arm", "bucket")
 
@@ -41,14 +41,13 @@ def _open_loop(preset, overrides=None):
 
 
 def _paper_task(overrides=None):
-    """The paper task's closed loop (tuned H-inf DOB design), 1 s."""
+    """The paper task's closed loop (the hand-tuned H-inf DOB design), 1 s."""
     from excavator_mj.synthesis.controllers import make_controller
-    from excavator_mj.synthesis.design import load_design
     from excavator_mj.task import runner
     from excavator_mj.task.scenario import load_scenario, scenario_params
 
     scn = load_scenario(None, dict(overrides or {}))
-    des = load_design("tuned.toml")
+    des = hand_tuned_design()
     sim = Simulator(scenario_params(scn))
     ref = runner.build_reference(scn, sim, des.period)
     ctl = make_controller("p+ff+hinf-dob", des, reference=ref, period=des.period)

@@ -24,8 +24,12 @@ order) on the plant with the boom-down notch; their winners (r2 for the classica
 r3_boom_W1_2 for the H-inf DOB) are today's shipped design, so ``base`` reproduces them
 (training worst / mean: 2.76 / 1.62 cm and 2.50 / 1.73 cm) and the other candidates are
 variations of it. Each candidate takes 10-25 s wall at load 1.5-3 (9 cases x 3 kinds).
-``paper_line`` (control/tuned.toml): its train split is the six cases tuned.toml was tuned on by
-hand (docs/control.md "Better weights"); the set below re-checks that choice on them.
+``paper_line`` (control/tuned.toml): its train split is the six cases tuned.toml was first tuned on
+by hand (docs/control.md "Better weights"). The two rounds below were run against that hand-tuned
+design (commit 35520f0: classical 16 rad/s, boom W1 wb 3); the rule picked p2 (classical 20 rad/s,
+boom W1 wb 2) for both DOB kinds, which is today's tuned.toml, so ``base`` reproduces it (train
+worst / mean: classical 1.96 / 1.25 cm, H-inf 1.99 / 1.35 cm; by hand 2.10 / 1.32 and 2.76 / 1.56).
+About 1-2 s per candidate (6 cases x 3 kinds on the paper plant).
 """
 
 from __future__ import annotations
@@ -122,6 +126,23 @@ PAPER: dict[str, dict] = {
     "cdob_boom5": {"boom.classical_dob": {"bandwidth_rad_s": 5.0, "order": 3}},
     "cdob_boom9": {"boom.classical_dob": {"bandwidth_rad_s": 9.0, "order": 3}},
 }
+#: the second round, on the first's best per DOB kind (cdob_20 for the classical DOB, boomW1_2 for the H-inf DOB)
+P1 = {"classical_dob.bandwidth_rad_s": 20.0, "boom.W1": _w1(2.0)}
+PAPER.update({
+    "p2": P1,
+    "p2_cdob_24": {**P1, "classical_dob.bandwidth_rad_s": 24.0},
+    "p2_cdob_28": {**P1, "classical_dob.bandwidth_rad_s": 28.0},
+    "p2_cdob_20_3": {**P1, "classical_dob.order": 3},
+    "p2_cdob_boom6": {**P1, "boom.classical_dob": {"bandwidth_rad_s": 6.0, "order": 3}},
+    "p2_boomW1_1_5": {**P1, "boom.W1": _w1(1.5)},
+    "p2_boomW1_2_5": {**P1, "boom.W1": _w1(2.5)},
+    "p2_W1_6": {**P1, "weights.W1": _w1(6.0)},
+    "p2_W1_7": {**P1, "weights.W1": _w1(7.0)},
+    "p2_W2_003": {**P1, "weights.W2": {"num": [0.03], "den": [1.0]}},
+    "p2_boomW2_05": {**P1, "boom.W2": {"num": [0.5, 4.0], "den": [1.0, 80.0]}},
+    "p2_kp_arm12": {**P1, "arm.kp": 12.0},
+    "p2_kp_boom12": {**P1, "boom.kp": 12.0},
+})
 #: task name -> its candidate set
 CANDIDATES = {"machine_pumps": MACHINE, "paper_line": PAPER}
 KINDS = ("p+ff", "p+ff+dob", "p+ff+hinf-dob")
