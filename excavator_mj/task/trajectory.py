@@ -96,23 +96,20 @@ def joint_rates(kin: Kinematics, theta, t, vel, acc):
     return theta_d, theta_dd
 
 
-def straight_line(kin: Kinematics, start, end, duration: float, bucket_angle: float, *,
-                  period: float = 1e-3, hold: float = 0.0, elbow: str = "down") -> JointReference:
-    """Tip on the straight line ``start -> end`` (x, z in m) in ``duration`` s with quintic
-    timing and constant bucket angle to the ground ``bucket_angle`` [rad], then ``hold`` s at
-    the end. Joint rates from the inverse Jacobian; rejects unreachable or out-of-range paths."""
+def _end_points(start, end, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """``start``, ``end`` as (2,) arrays [m], checked with ``duration`` [s] (a ``UserError`` naming the key)."""
     start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
     if start.shape != (2,) or end.shape != (2,) or not np.all(np.isfinite([*start, *end])):
         raise UserError("trajectory.start/end: expected [x, z] in metres")
     if not (duration > 0 and math.isfinite(duration)):
         raise UserError(f"trajectory.duration: must be > 0 s, got {duration}")
-    n = int(round((duration + hold) / period)) + 1
-    t = np.arange(n) * period
-    s, ds, dds = quintic(t / duration)
-    d = end - start
-    tip = start + s[:, None] * d
-    vel = (ds / duration)[:, None] * d
-    acc = (dds / duration**2)[:, None] * d
+    return start, end
+
+
+def _joints_of_tip_path(kin: Kinematics, t, tip, vel, acc, bucket_angle: float, elbow: str):
+    """(theta, theta_d, theta_dd) (n, 3) of a tip path (n, 2) [m] with its velocity and acceleration at
+    constant bucket angle [rad]: inverse kinematics, the joint range checked, rates by the inverse Jacobian."""
+    n = len(t)
     phi = np.full(n, bucket_angle)
     try:
         theta = kin.ik(tip[:, 0], tip[:, 1], phi, elbow)
@@ -122,6 +119,23 @@ def straight_line(kin: Kinematics, start, end, duration: float, bucket_angle: fl
     zeros = np.zeros(n)
     theta_d, theta_dd = joint_rates(kin, theta, t, np.stack([vel[:, 0], vel[:, 1], zeros], axis=1),
                                     np.stack([acc[:, 0], acc[:, 1], zeros], axis=1))
+    return theta, theta_d, theta_dd
+
+
+def straight_line(kin: Kinematics, start, end, duration: float, bucket_angle: float, *,
+                  period: float = 1e-3, hold: float = 0.0, elbow: str = "down") -> JointReference:
+    """Tip on the straight line ``start -> end`` (x, z in m) in ``duration`` s with quintic
+    timing and constant bucket angle to the ground ``bucket_angle`` [rad], then ``hold`` s at
+    the end. Joint rates from the inverse Jacobian; rejects unreachable or out-of-range paths."""
+    start, end = _end_points(start, end, duration)
+    n = int(round((duration + hold) / period)) + 1
+    t = np.arange(n) * period
+    s, ds, dds = quintic(t / duration)
+    d = end - start
+    tip = start + s[:, None] * d
+    vel = (ds / duration)[:, None] * d
+    acc = (dds / duration**2)[:, None] * d
+    theta, theta_d, theta_dd = _joints_of_tip_path(kin, t, tip, vel, acc, bucket_angle, elbow)
     desc = (f"straight line ({start[0]:.2f}, {start[1]:.2f}) -> ({end[0]:.2f}, {end[1]:.2f}) m in {duration:g} s, "
             f"bucket {math.degrees(bucket_angle):.1f} deg, quintic")
     return JointReference(t, theta, theta_d, theta_dd, tip=tip, description=desc)
@@ -135,11 +149,7 @@ def circular_arc(kin: Kinematics, start, end, sagitta: float, duration: float, b
     constant bucket angle ``bucket_angle`` [rad], then ``hold`` s at the end."""
     if sagitta == 0.0:
         return straight_line(kin, start, end, duration, bucket_angle, period=period, hold=hold, elbow=elbow)
-    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
-    if start.shape != (2,) or end.shape != (2,) or not np.all(np.isfinite([*start, *end])):
-        raise UserError("trajectory.start/end: expected [x, z] in metres")
-    if not (duration > 0 and math.isfinite(duration)):
-        raise UserError(f"trajectory.duration: must be > 0 s, got {duration}")
+    start, end = _end_points(start, end, duration)
     if not math.isfinite(sagitta):
         raise UserError(f"trajectory.sagitta: must be finite, got {sagitta}")
     d = end - start
@@ -162,15 +172,7 @@ def circular_arc(kin: Kinematics, start, end, sagitta: float, duration: float, b
     tip = centre + radius * np.stack([c, sn], axis=1)
     vel = radius * w[:, None] * np.stack([-sn, c], axis=1)
     acc = radius * (alpha[:, None] * np.stack([-sn, c], axis=1) - (w**2)[:, None] * np.stack([c, sn], axis=1))
-    phi = np.full(n, bucket_angle)
-    try:
-        theta = kin.ik(tip[:, 0], tip[:, 1], phi, elbow)
-    except UserError as exc:
-        raise UserError(f"trajectory: {exc}") from None
-    kin.check_range(theta, where="trajectory: ")
-    zeros = np.zeros(n)
-    theta_d, theta_dd = joint_rates(kin, theta, t, np.stack([vel[:, 0], vel[:, 1], zeros], axis=1),
-                                    np.stack([acc[:, 0], acc[:, 1], zeros], axis=1))
+    theta, theta_d, theta_dd = _joints_of_tip_path(kin, t, tip, vel, acc, bucket_angle, elbow)
     desc = (f"circular arc ({start[0]:.2f}, {start[1]:.2f}) -> ({end[0]:.2f}, {end[1]:.2f}) m, sagitta "
             f"{sagitta:g} m (radius {radius:.2f} m) in {duration:g} s, bucket {math.degrees(bucket_angle):.1f} deg, quintic")
     return JointReference(t, theta, theta_d, theta_dd, tip=tip, description=desc)
