@@ -75,3 +75,62 @@ def test_a_dig_load_shared_by_two_members_is_refused():
     ctls = [make_controller("p+ff", des, reference=ref, period=des.period) for _ in range(2)]
     with pytest.raises(UserError, match="its own DigLoad"):
         batch.run([ref.duration] * 2, q0=[ref.theta[0]] * 2, controllers=ctls, loads=[load, load])
+
+
+def test_the_compiled_fee_table_search_matches_the_numpy_search():
+    """The table's compiled search (soil._tabulate_kernel) finds the numpy reference's failure
+    angle: P within 1e-7 of its largest value, no node left without a wedge differently (a wrong
+    bracket or a parabola step in the wrong direction would show here)."""
+    import math
+
+    from excavator_mj.plant import soil as S
+
+    alpha = np.radians(np.linspace(10.0, 110.0, 21))
+    depth = np.linspace(0.0, 2.0, 9)
+    slope = np.radians(np.linspace(-20.0, 20.0, 5))
+    beta, h = S._beta_grid(361)
+    for name in ("sand", "clay", "gravel"):
+        sp = S.preset(name)
+        B = np.empty((21, 9, 5))
+        N = np.empty((4, 21, 9, 5))
+        S._tabulate_kernel(alpha, depth, slope, beta, h, sp.unit_weight, sp.cohesion, sp.surcharge, sp.adhesion,
+                           sp.friction_angle, sp.tool_friction_angle, B, N)
+        B0, N0 = S._tabulate_numpy(alpha, depth, slope, sp)
+        assert np.array_equal(np.isnan(B), np.isnan(B0)), name
+        d = np.maximum(depth, 1e-9)[None, :, None]
+
+        def p(n):
+            return sp.unit_weight * d * n[0] + sp.cohesion * n[1] + sp.surcharge * n[2] + sp.adhesion * n[3]
+
+        ok = np.isfinite(p(N0))
+        assert ok.sum() > 500
+        assert np.max(np.abs(p(N) - p(N0))[ok]) <= 1e-7 * np.abs(p(N0)[ok]).max(), name
+        assert np.nanmax(np.abs(B - B0)) < 1e-5 and math.isfinite(float(np.nanmax(B)))
+
+
+def test_the_soil_study_is_seeded_within_its_ranges_and_summarises_each_controller():
+    from excavator_mj.studies import dig_study as ds
+
+    draws = ds.soil_study_draws(40, seed=3)
+    assert draws == ds.soil_study_draws(40, seed=3) and draws != ds.soil_study_draws(40, seed=4)
+    for key, (lo, hi) in ds.SOIL_RANGES.items():
+        v = np.array([d[f"soil.{key}"] for d in draws])
+        assert lo <= v.min() and v.max() <= hi and v.max() - v.min() > 0.5 * (hi - lo), key
+    for key, (lo, hi) in ds.TERRAIN_RANGES.items():
+        v = np.array([d[f"terrain.{key}"] for d in draws])
+        assert lo <= v.min() and v.max() <= hi, key
+    assert all(d["soil.tool_friction_angle_deg"] == pytest.approx(0.6 * d["soil.friction_angle_deg"]) for d in draws)
+    with pytest.raises(UserError, match="n must be a positive integer"):
+        ds.soil_study_draws(0)
+    # two draws x two controllers on the machine, its cycle made short: the numbers per controller
+    scn = load_scenario(ROOT / "scenarios" / "dig_machine.toml", {"trajectory.durations": [0.2, 0.4, 0.6, 0.3, 0.2]},
+                        params="machine")
+    study = ds.run_soil_study(2, kinds=("p+ff", "p+ff+hinf-dob"), scn=scn, seed=3)
+    m = study["metrics"]
+    assert m["failed"] == [] and len(study["runs"]) == 2
+    for kind in ("p+ff", "p+ff+hinf-dob"):
+        e = m["per_kind"][kind]["drag_tip_error_max_m"]
+        assert e["n"] == 2 and 0 < e["p50"] <= e["p95"] <= e["max"]
+        assert m["per_kind"][kind]["fill_volume_m3"]["p50"] > 0.05
+    # each run dug its own draw's soil
+    assert study["runs"][0][0].dig.soil.soil.cohesion == pytest.approx(draws[0]["soil.cohesion"])

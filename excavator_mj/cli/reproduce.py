@@ -28,6 +28,10 @@ from ..studies.batch_runner import run_tasks
 PAPER_CLAIM_M = 0.05  # the paper: with the DOB the error stays within about 5 cm (section 5)
 
 
+#: the digging section's soil study: cycles per controller by default (docs/soil.md: 200 take
+#: 74 s wall, 102 s CPU on the 2 cores alone, beyond reproduce's 90 s; 30 take about 11 s)
+SOIL_N = 30
+
 #: largest robustness study (N x 3 controllers runs, about 0.04 s each on 2 cores: 1e5 is some 3 hours)
 MAX_STUDIES_N = 100_000
 
@@ -43,7 +47,11 @@ def add_arguments(p) -> None:
     p.add_argument("--no-studies", action="store_true",
                    help="skip the robustness (Monte-Carlo) and paper-conditions (load grid) studies")
     p.add_argument("--no-dig", action="store_true",
-                   help="skip the digging section (every controller on the dig cycle in loam and clay)")
+                   help="skip the digging section (every controller on the dig cycle in loam and clay, the soil study)")
+    p.add_argument("--soil-n", type=int, default=SOIL_N, metavar="N",
+                   help=f"dig cycles per controller in the digging section's soil study on the 20 t machine "
+                        f"(default {SOIL_N}, within reproduce's time budget; 200: the study of docs/soil.md, about "
+                        f"75 s more on 2 cores; 0 skips it)")
     p.add_argument("--no-machine", action="store_true",
                    help="skip the runs on the machine plants (preset 'machine': the pump circuit on the paper's attachment; preset 'machine': the 20 t machine)")
     p.add_argument("--studies-n", type=int, default=200, metavar="N",
@@ -155,27 +163,50 @@ def _fmt_cm(x) -> str:
 
 FIGURES = ["fig12_boom.png", "fig12_arm.png", "fig12_bucket.png", "fig13_tip_path.png", "fig14_tip_error.png"]
 STUDY_FIGURES = ["robustness_cdf.png", "paper_conditions.png"]
-DIG_FIGURES = ["fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_error.png"]
+DIG_FIGURES = ["fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_error.png", "fig_soil_study.png"]
 OUT_FILES = ["report.md", "metrics.json", "reproduce.rrd", *FIGURES, *STUDY_FIGURES, *DIG_FIGURES]
 
 
+def _dig_studies(soil_n: int) -> tuple[dict, dict | None]:
+    """The digging section's runs, all on the batch engine: every controller kind on the dig
+    cycle in loam and clay, then the soil study on the 20 t machine (``soil_n`` cycles per
+    controller; 0: none)."""
+    from ..studies.dig_study import run_dig_study, run_soil_study
+
+    study = run_dig_study()
+    return study, (run_soil_study(soil_n) if soil_n > 0 else None)
+
+
 def _digging(staged: Path, pending) -> tuple[dict, str]:
-    """Every controller kind on the dig cycle (scenarios/dig.toml) in loam and clay: metrics,
-    the three dig figures and the report section (excavator_mj.studies.dig_study). ``pending``:
-    the study's future (its single runs go on in a thread beside the batch runs, whose
-    threads leave the GIL free most of the time)."""
-    from ..review.dig_figures import dig_figures, dig_markdown
+    """Every controller kind on the dig cycle (scenarios/dig.toml) in loam and clay, and the soil
+    study on the 20 t machine (``run_soil_study``): metrics, the dig figures and the report
+    sections (excavator_mj.studies.dig_study). ``pending``: their future (run in a thread beside
+    the other batch runs)."""
+    from ..review.dig_figures import dig_figures, dig_markdown, soil_study_figure, soil_study_markdown
 
     t0 = time.perf_counter()
-    _say("[3d/4] digging: every controller kind on the dig cycle in loam and clay (run beside the batch runs) ...")
-    study = pending.result()
+    _say("[3d/4] digging: every controller kind on the dig cycle in loam and clay, and the soil study on the 20 t "
+         "machine (run beside the other batch runs) ...")
+    study, soil = pending.result()
     dig_figures(study, staged)
-    for soil, per in study["metrics"]["per_soil"].items():
+    for name, per in study["metrics"]["per_soil"].items():
         if "best_dob" in per:
-            _say(f"      {soil}: best DOB {per['best_dob']} drag-phase tip error {_fmt_cm(per['best_dob_drag_tip_error_max_m'])} cm"
+            _say(f"      {name}: best DOB {per['best_dob']} drag-phase tip error {_fmt_cm(per['best_dob_drag_tip_error_max_m'])} cm"
                  + (f", P + FF {_fmt_cm(per['p_ff_drag_tip_error_max_m'])} cm" if "p_ff_drag_tip_error_max_m" in per else ""))
+    out, text = {"digging": study["metrics"]}, dig_markdown(study)
+    if soil is not None:
+        soil_study_figure(soil, staged)
+        m = soil["metrics"]
+        for kind, per in m["per_kind"].items():
+            e = per["drag_tip_error_max_m"]
+            _say(f"      soil study, {kind}: drag-phase tip error p50 / p95 / max {_fmt_cm(e['p50'])} / {_fmt_cm(e['p95'])} / "
+                 f"{_fmt_cm(e['max'])} cm over {e['n']} draws")
+        _say(f"      soil study: {m['n_per_kind']} cycles x {len(m['kinds'])} controllers in {m['wall_time_s']:.1f} s "
+             f"({m['cpu_time_s']:.1f} s CPU)")
+        out["soil_study"] = m
+        text += "\n" + soil_study_markdown(soil)
     _say(f"      done in {time.perf_counter() - t0:.1f} s")
-    return {"digging": study["metrics"]}, dig_markdown(study)
+    return out, text
 MACHINE_DIRS = ("paper_circuit_paper_duration", "paper_circuit_pump_timed")  # Fig. 12-14 of the paper_circuit runs
 
 
@@ -396,6 +427,8 @@ def check_everything(args, out: Path):
 
     if not 1 <= args.studies_n <= MAX_STUDIES_N:  # checked before anything runs: no size can hang the start
         raise UserError(f"--studies-n: must be from 1 to {MAX_STUDIES_N}, got {args.studies_n}")
+    if not 0 <= args.soil_n <= MAX_STUDIES_N:
+        raise UserError(f"--soil-n: must be from 0 to {MAX_STUDIES_N}, got {args.soil_n}")
     check_output_dir(args.out, OUT_FILES, "--out")
     check_output_dir(partial_dir(out), OUT_FILES, "--out")
     scn = load_scenario(args.scenario, parse_sets(args.set))
@@ -436,13 +469,11 @@ def run(args) -> int:
                 f"{j} gamma_opt {per[j]['gamma_opt']:.3f}{' (floor)' if per[j]['floor_limited'] else ''}" for j in JOINTS))
 
         digging = None
-        if not args.no_dig:  # single runs (the dig load is a per-step callback): in a thread, beside the batches
+        if not args.no_dig:  # the digging section's batches: in a thread, beside the other batches
             from concurrent.futures import ThreadPoolExecutor
 
-            from ..studies.dig_study import run_dig_study
-
             side = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dig")
-            digging = side.submit(run_dig_study)
+            digging = side.submit(_dig_studies, args.soil_n)
             side.shutdown(wait=False)
         planned = plan(designs)
         _say(f"[3/4] task: {len(planned)} closed-loop runs of {scn['trajectory']['duration']:g} s + {scn['trajectory']['hold']:g} s hold"

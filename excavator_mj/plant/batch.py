@@ -72,13 +72,16 @@ class BatchSimulator:
     ``params``: one ``Params`` per simulation (or None entries for the defaults). Plants whose
     MuJoCo model is the same (same payload, friction, geometry) share one compiled model."""
 
-    def __init__(self, params: Sequence[Params | None], *, nthread: int = 0):
+    def __init__(self, params: Sequence[Params | None], *, nthread: int = 0, plants: dict | None = None):
         if len(params) < 1:
             raise UserError("batch: needs at least one simulation")
         self.params = [p or default_params() for p in params]
         self.n = len(self.params)
         self.nthread = int(nthread)
-        cache: dict[str, Simulator] = {}
+        # plants: a dict kept by the caller to share the compiled models (and their link-gain
+        # tables) between batches, e.g. the chunks of one run_tasks call (their set-ups take
+        # turns under _SETUP_LOCK; the stepping reads a model only)
+        cache: dict[str, Simulator] = {} if plants is None else plants
         bases: dict[str, Simulator] = {}
         self.sims = []
         for p in self.params:

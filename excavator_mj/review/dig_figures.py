@@ -149,7 +149,9 @@ def dig_markdown(study: dict) -> str:
              "Every controller on the dig cycle (approach, penetrate, drag at a constant bucket angle, curl, lift; "
              "docs/soil.md), the soil force from the fundamental earthmoving equation on a terrain the bucket cuts, "
              "the fill's mass on the bucket as it fills. Tip error = |tip − reference| (≥ 0); the drag error is its "
-             "maximum over the drag phase. Real-time factor: simulated time over the process's CPU time.", ""]
+             "maximum over the drag phase. The runs are members of one batch (the batch engine digs: each its own "
+             "terrain, fill and bucket mass, the numbers of its single run); real-time factor: simulated time over "
+             "the run's share of the batch's wall time.", ""]
     m = study.get("metrics") or {}
     for soil, runs in study["runs"].items():
         lines += [f"### {soil}", "",
@@ -176,4 +178,67 @@ def dig_markdown(study: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["FIGURES", "dig_figures", "dig_markdown", "runs_study"]
+SOIL_STUDY_FIGURE = "fig_soil_study.png"
+#: (metric, axis label, scale) of the soil study's panels
+_SOIL_PANELS = (("drag_tip_error_max_m", "drag-phase tip error max [cm]", 100.0),
+                ("fill_volume_m3", "fill [m³, bank]", 1.0),
+                ("supply_energy_j", "supply energy of the cycle [kJ]", 1e-3))
+
+
+def soil_study_figure(study: dict, out_dir) -> Path:
+    """``fig_soil_study.png``: per controller the empirical CDF over the study's draws of the
+    drag-phase tip error, the fill and the supply energy (``studies.dig_study.run_soil_study``)."""
+    plt = _plt()
+    m = study["metrics"]
+    kinds = m["kinds"]
+    fig, axes = plt.subplots(1, len(_SOIL_PANELS), figsize=(13, 4.0), constrained_layout=True)
+    for ax, (key, label, scale) in zip(axes, _SOIL_PANELS):
+        for j, kind in enumerate(kinds):
+            v = np.sort([r[j].metrics[key] * scale for r in study["runs"] if not r[j].error])
+            if not v.size:
+                continue
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=_COLOURS.get(kind), label=kind)
+        ax.set_xlabel(label)
+        ax.set_ylabel("fraction of draws")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"Soil study on the 20 t machine: {m['n_per_kind']} dig cycles per controller "
+                 f"({m['scenario']}, {m['design']}), seeded soils and terrains")
+    out = Path(out_dir) / SOIL_STUDY_FIGURE
+    _save(fig, out)
+    return out
+
+
+def soil_study_markdown(study: dict) -> str:
+    """The report's soil-study section: the draws' ranges and p50 / p95 / max per controller."""
+    m = study["metrics"]
+    r = m["soil_ranges"]
+    t = m["terrain_ranges"]
+    lines = ["## Soil study (issue 20 item 5: the dig cycle over drawn soils on the 20 t machine)", "",
+             f"{m['n_per_kind']} dig cycles per controller on `--params machine` ({m['scenario']}, the machine's own "
+             f"design {m['design']}), each a seeded draw (seed {m['seed']}) of the soil — cohesion "
+             f"{r['cohesion'][0] / 1e3:g}–{r['cohesion'][1] / 1e3:g} kPa, friction angle {r['friction_angle_deg'][0]:g}–"
+             f"{r['friction_angle_deg'][1]:g}°, density {r['density'][0]:g}–{r['density'][1]:g} kg/m³ (the presets' "
+             f"envelope; δ = {m['tool_friction_ratio']:g} φ, c_a = {m['adhesion_ratio'][0]:g}–{m['adhesion_ratio'][1]:g} c)"
+             f" — and of the terrain (surface {t['height'][0]:g} to {t['height'][1]:g} m, slope {t['slope_deg'][0]:g} to "
+             f"{t['slope_deg'][1]:g}°); the same draws for every controller, all on the batch engine "
+             f"({m['wall_time_s']:.1f} s wall, {m['cpu_time_s']:.1f} s CPU). p50 / p95 / max over the draws:", "",
+             "| controller | drag tip error [cm] | fill [m³] | fill [kg] | supply energy [kJ] | soil force max [kN] "
+             "| valve saturation [%] |", "|---|---|---|---|---|---|---|"]
+
+    def f(x, scale, fmt):
+        return " / ".join(format(x[k] * scale, fmt) if x[k] is not None else "–" for k in ("p50", "p95", "max"))
+
+    for kind, per in m["per_kind"].items():
+        lines.append(f"| {kind} | {f(per['drag_tip_error_max_m'], 100, '.2f')} | {f(per['fill_volume_m3'], 1, '.3f')} | "
+                     f"{f(per['fill_mass_kg'], 1, '.0f')} | {f(per['supply_energy_j'], 1e-3, '.0f')} | "
+                     f"{f(per['soil_force_max_n'], 1e-3, '.1f')} | {f(per['valve_saturation_fraction'], 100, '.1f')} |")
+    if m["failed"]:
+        lines += ["", f"{len(m['failed'])} runs stopped early (first: draw {m['failed'][0]['draw']}, "
+                      f"{m['failed'][0]['kind']}: {m['failed'][0]['error']})."]
+    lines += ["", f"![soil study]({SOIL_STUDY_FIGURE})", ""]
+    return "\n".join(lines)
+
+
+__all__ = ["FIGURES", "SOIL_STUDY_FIGURE", "dig_figures", "dig_markdown", "runs_study", "soil_study_figure",
+           "soil_study_markdown"]

@@ -35,7 +35,8 @@ from ..task.scenario import default_design, scenario_params
 
 
 def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: int = 0, chunk: int = 32,
-              keep_records: bool = True, progress=None, controller=None, label: str | None = None) -> list[TaskRun]:
+              keep_records: bool = True, progress=None, controller=None, label: str | None = None,
+              tipping_margin: bool = True) -> list[TaskRun]:
     """Run every ``(scenario, kind, design)`` case (kind/design None: the scenario's) on the
     batch engine, ``chunk`` simulations at a time (memory: about 350 bytes per step and
     simulation). ``progress(done, total)`` is called after each chunk, in order. With
@@ -53,7 +54,13 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
     ``factory(references)`` of the shard's ``JointReference`` list, docs/interfaces.md) runs on
     the batch engine, one ``step`` per control period for a whole shard
     (``BatchSimulator.run_vectorized``); any other goes case by case as a case
-    ``(scenario, controller, name)`` does."""
+    ``(scenario, controller, name)`` does.
+
+    Dig cases (``trajectory.kind = "dig"``) run on the batch engine too, each its own terrain,
+    fill and bucket mass inside the compiled loop (``plant.batch.DigMembers``), measured as
+    ``run_task`` measures them (``DigTask.finish``; ``TaskRun.dig``); one with ``soil.estimate``
+    goes to the single-run loop. ``tipping_margin`` false skips the machine's tipping margin
+    (about 50 ms a 5 s run on the 20 t machine; a study that does not report it)."""
     if controller is not None:
         scns = [c if isinstance(c, dict) else c[0] for c in cases]
         name = label or getattr(controller, "__name__", None) or type(controller).__name__
@@ -67,7 +74,8 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
         ours = [i for i in range(len(cases)) if i not in set(user)]
         inner = None if progress is None else (lambda d, _total: progress(d, len(cases)))
         done = dict(zip(ours, run_tasks([cases[i] for i in ours], nthread=nthread, chunk=chunk,
-                                        keep_records=keep_records, progress=inner))) if ours else {}
+                                        keep_records=keep_records, progress=inner,
+                                        tipping_margin=tipping_margin))) if ours else {}
         for i in user:
             scn, ctl, name = cases[i]
             if ctl is None or isinstance(ctl, str):  # ours on a task the batch engine does not run (soil.estimate)
@@ -85,7 +93,7 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
              for scn, kind, design in cases]
     workers = nthread or os.cpu_count() or 1
     parts = _split(len(cases), chunk, workers)
-    shared = _SharedParts()
+    shared = _SharedParts(tipping_margin)
     out: list[TaskRun] = []
     if len(parts) == 1 or workers == 1:
         for lo, hi in parts:
@@ -174,8 +182,10 @@ class _SharedParts:
     """The designs, references and controllers of the cases, built once and shared by every
     chunk (the batch reads a controller's matrices only), whichever thread asks first."""
 
-    def __init__(self):
+    def __init__(self, margins: bool = True):
         self.designs, self.refs, self.ctls = {}, {}, {}
+        self.plants: dict = {}  # the chunks' Simulators by model (BatchSimulator(plants=...))
+        self.margins = margins
         self._lock = threading.Lock()
 
     def get(self, scn, kind, design, params, sim):
@@ -201,7 +211,8 @@ def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, aba
     if abandon is not None and abandon.is_set():
         return []
     params = [scenario_params(scn) for scn, _, _ in part]
-    batch = BatchSimulator(params, nthread=nthread)
+    with shared._lock:
+        batch = BatchSimulator(params, nthread=nthread, plants=shared.plants)
     items = []
     for k, (scn, kind, design) in enumerate(part):
         ref, ctl = shared.get(scn, kind, design, params[k], batch.sims[k])
@@ -225,7 +236,8 @@ def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, aba
         if getattr(load, "model", None) is not None and load.model is not sim.model:
             sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it, as run_task measures
             sim.model = load.model
-        add_tipping_margin(m, res.record, sim)
+        if shared.margins:
+            add_tipping_margin(m, res.record, sim)
         if res.record.n_samples >= 2:  # the kind's numbers (a dig run's: its fields, fill, energy; run_task's)
             m.update(task.finish(res.record, ref, load, wall))
         if res.error:

@@ -11,6 +11,15 @@ record). ``reproduce``'s digging section calls::
     report += dig_markdown(study)
 
 ``study["runs"]`` holds the ``TaskRun``s per soil (records, references, the terrain after).
+The runs go to the batch engine (``run_tasks``: each run's terrain, fill and bucket mass inside
+the compiled loop, the same numbers as ``run_task``'s single run; tests/test_batch_dig.py).
+
+The soil study (issue 20 item 5, :func:`run_soil_study`): ``n`` dig cycles per controller on the
+20 t machine (``scenarios/dig_machine.toml``, ``--params machine``, its own ``machine.toml``
+design) over seeded draws of the soil (cohesion, friction angle, density within the envelope
+of the presets' published values, ``SOIL_RANGES``) and of the terrain (surface height and
+slope, ``TERRAIN_RANGES``); p50 / p95 / max of the drag-phase tip error, the fill and the
+supply energy per controller. ``reproduce``'s digging section runs it (n = 200).
 """
 
 from __future__ import annotations
@@ -53,22 +62,19 @@ def run_dig_study(scn: dict | None = None, *, soils=DIG_SOILS, kinds=CONTROLLER_
     ``metrics`` per soil and kind (``KEYS``), and per soil the best DOB, its drag error against
     P + FF's and whether the issue's target (<= 2 cm and < 1/2 of P + FF's) holds.
     ``progress(done, total)`` after each run."""
-    from ..task.runner import run_task
+    from ..task.scenario import default_design
+    from .batch_runner import run_tasks
 
     designs = designs or {}
     runs, out = {}, {"soils": list(soils), "kinds": list(kinds), "per_soil": {}}
-    total, done = len(soils) * len(kinds), 0
-    if soils and kinds:  # once unmeasured: the kernels compile (or load from numba's cache) outside every
-        # run's CPU time, so the real-time factors compare runs, not the first run's start-up
-        run_task(dig_scenario(soils[0], scn), kind=kinds[0], design=designs.get(kinds[0]))
-    for soil in soils:
-        s = dig_scenario(soil, scn)
-        runs[soil] = []
-        for kind in kinds:
-            runs[soil].append(run_task(s, kind=kind, design=designs.get(kind)))
-            done += 1
-            if progress is not None:
-                progress(done, total)
+    total = len(soils) * len(kinds)
+    scns = {soil: dig_scenario(soil, scn) for soil in soils}
+    cases = [(scns[soil], kind, designs.get(kind) or scns[soil]["controller"].get("design") or default_design(kind))
+             for soil in soils for kind in kinds]
+    done = run_tasks(cases, progress=progress) if cases else []  # the batch engine, records kept (figures)
+    for i, soil in enumerate(soils):
+        runs[soil] = done[i * len(kinds):(i + 1) * len(kinds)]
+        s = scns[soil]
         per = {r.kind: {k: r.metrics.get(k) for k in KEYS} | ({"error": r.error} if r.error else {})
                for r in runs[soil]}
         dobs = [r for r in runs[soil] if "dob" in r.kind and not r.error]
@@ -89,4 +95,133 @@ def run_dig_study(scn: dict | None = None, *, soils=DIG_SOILS, kinds=CONTROLLER_
     return {"metrics": out, "runs": runs}
 
 
-__all__ = ["DIG_SOILS", "run_dig_study", "dig_scenario"]
+# -- the soil study on the 20 t machine (issue 20 item 5) -------------------------------------
+#: the study's scenario, plant, design and controllers (the machine's own design, docs/machine.md)
+SOIL_STUDY_SCENARIO = "dig_machine.toml"
+SOIL_STUDY_PARAMS = "machine"
+SOIL_STUDY_DESIGN = "machine.toml"
+SOIL_STUDY_KINDS = ("p+ff", "p+ff+dob", "p+ff+hinf-dob")
+SOIL_STUDY_N = 200
+SOIL_STUDY_SEED = 2005  # issue 20 item 5
+#: uniform draws of the soil [units of the soil.* keys]: the envelope of the presets' published
+#: values (docs/soil.md, "Soil presets"): cohesion from the cohesionless sand and gravel (0) to
+#: the lean clay's 13.79 kPa (Wong, table 2.3); friction angle from the lean clay's 11 deg to the
+#: sandy gravel's 38 deg (the presets' own values; gravel's published 34-48 deg (Das) is cut at 38:
+#: from 44 deg on (delta = 0.6 phi) the FEE has no passive wedge at the table's steepest rake,
+#: 110 deg, and near it the force grows without bound: at 0.35 m and rake 110 deg 0.47 MN at 38 deg,
+#: 4.8 MN at 42 deg, which threw the arm in a first 200-draw run up to 42 deg); density from loose
+#: sand's 1440 kg/m^3 (Das: 1440-1600) to the sandy gravel's 1900 kg/m^3
+SOIL_RANGES = {"cohesion": (0.0, 13790.0), "friction_angle_deg": (11.0, 38.0), "density": (1440.0, 1900.0)}
+#: the presets' rules for what follows from a draw: soil-metal friction delta = 0.6 phi (Potyondy
+#: 1961: 0.54-0.79 for steel), adhesion c_a = r c with r uniform in [0.3, 0.5] (loam 0.31, clay 0.5),
+#: swell from 1.12 (cohesionless) to 1.25 (the lean clay) linear in the cohesion (an interpolation
+#: between the presets' Caterpillar values, not a source)
+TOOL_FRICTION_RATIO = 0.6
+ADHESION_RATIO = (0.3, 0.5)
+SWELL = (1.12, 1.25)
+#: uniform draws of the terrain: the surface's height at the drag's middle [m] (the cut 0.30-0.40 m
+#: deep) and its slope [deg] (rising away from the machine if positive)
+TERRAIN_RANGES = {"height": (-2.05, -1.95), "slope_deg": (-6.0, 6.0)}
+#: the per-run numbers the soil study summarises (p50 / p95 / max per controller)
+SOIL_STUDY_METRICS = ("drag_tip_error_max_m", "fill_volume_m3", "fill_mass_kg", "supply_energy_j",
+                      "soil_force_max_n", "tip_error_max_m", "valve_saturation_fraction")
+
+
+def soil_study_draws(n: int = SOIL_STUDY_N, seed: int = SOIL_STUDY_SEED) -> list[dict]:
+    """``n`` seeded draws of soil and terrain: flat ``{"soil.cohesion": ..., "terrain.slope_deg": ...}``
+    overrides (SI, ``*_deg`` in degrees), the same for every controller."""
+    import numpy as np
+
+    from ..errors import UserError
+
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise UserError(f"soil study: n must be a positive integer, got {n!r}")
+    rng = np.random.default_rng([int(seed), 20, 5])
+    out = []
+    c_max = SOIL_RANGES["cohesion"][1]
+    for _ in range(n):
+        c = float(rng.uniform(*SOIL_RANGES["cohesion"]))
+        phi = float(rng.uniform(*SOIL_RANGES["friction_angle_deg"]))
+        rho = float(rng.uniform(*SOIL_RANGES["density"]))
+        ratio = float(rng.uniform(*ADHESION_RATIO))
+        height = float(rng.uniform(*TERRAIN_RANGES["height"]))
+        slope = float(rng.uniform(*TERRAIN_RANGES["slope_deg"]))
+        out.append({"soil.cohesion": c, "soil.friction_angle_deg": phi, "soil.density": rho,
+                    "soil.tool_friction_angle_deg": TOOL_FRICTION_RATIO * phi, "soil.adhesion": ratio * c,
+                    "soil.swell_factor": SWELL[0] + (SWELL[1] - SWELL[0]) * c / c_max,
+                    "terrain.shape": "slope", "terrain.height": height, "terrain.slope_deg": slope})
+    return out
+
+
+def soil_study_scenarios(draws, scn: dict | None = None) -> list[dict]:
+    """The study's scenario (``scenarios/dig_machine.toml`` on the machine, or ``scn``) with
+    each draw's soil and terrain keys set (the soil's other fields the preset's, ``loam``)."""
+    from ..plant.soil import soil_from_config
+    from ..plant.terrain import validate_config
+    from ..task.scenario import load_scenario
+
+    if scn is None:
+        from ..paths import scenarios_dir
+
+        scn = load_scenario(scenarios_dir() / SOIL_STUDY_SCENARIO, {}, params=SOIL_STUDY_PARAMS)
+    out = []
+    for d in draws:
+        s = copy.deepcopy(scn)
+        for key, v in d.items():
+            table, field = key.split(".", 1)
+            s[table][field] = v
+        soil_from_config(s["soil"])  # a bad draw: one line naming the field, before anything runs
+        validate_config(s["terrain"])
+        out.append(s)
+    return out
+
+
+def _percentiles(v) -> dict:
+    import numpy as np
+
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return {"p50": None, "p95": None, "max": None, "n": 0}
+    return {"p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)), "max": float(v.max()),
+            "n": int(v.size)}
+
+
+def run_soil_study(n: int = SOIL_STUDY_N, *, seed: int = SOIL_STUDY_SEED, kinds=SOIL_STUDY_KINDS,
+                   design: str = SOIL_STUDY_DESIGN, scn: dict | None = None, nthread: int = 0, chunk: int = 32,
+                   progress=None) -> dict:
+    """``n`` dig cycles per controller kind (``kinds``, all with ``design``) over the seeded
+    soil and terrain draws (:func:`soil_study_draws`) on the batch engine (records dropped, the
+    tipping margin skipped). Returns ``{"metrics": {...}, "runs": [[TaskRun per kind] per draw],
+    "draws": [...]}``: ``metrics["per_kind"][kind][metric]`` = p50 / p95 / max / n over the runs
+    that finished, ``metrics["failed"]`` the runs that stopped, and the draws' ranges and seed.
+    ``progress(done, total)`` after each chunk."""
+    import time
+
+    from .batch_runner import run_tasks
+
+    draws = soil_study_draws(n, seed)
+    scns = soil_study_scenarios(draws, scn)
+    cases = [(s, kind, design) for s in scns for kind in kinds]
+    t0, c0 = time.perf_counter(), time.process_time()
+    done = run_tasks(cases, nthread=nthread, chunk=chunk, keep_records=False, progress=progress, tipping_margin=False)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    k = len(kinds)
+    runs = [done[i * k:(i + 1) * k] for i in range(len(scns))]
+    per_kind, failed = {}, []
+    for j, kind in enumerate(kinds):
+        ok = [r[j] for r in runs if not r[j].error]
+        failed += [{"draw": i, "kind": kind, "error": r[j].error} for i, r in enumerate(runs) if r[j].error]
+        per_kind[kind] = {m: _percentiles([r.metrics.get(m, float("nan")) for r in ok]) for m in SOIL_STUDY_METRICS}
+    metrics = {"n_per_kind": n, "seed": seed, "kinds": list(kinds), "design": design,
+               "scenario": SOIL_STUDY_SCENARIO if scn is None else scn.get("_source", "given"),
+               "params": SOIL_STUDY_PARAMS if scn is None else "given",
+               "soil_ranges": {k2: list(v) for k2, v in SOIL_RANGES.items()},
+               "terrain_ranges": {k2: list(v) for k2, v in TERRAIN_RANGES.items()},
+               "tool_friction_ratio": TOOL_FRICTION_RATIO, "adhesion_ratio": list(ADHESION_RATIO),
+               "per_kind": per_kind, "failed": failed, "wall_time_s": wall, "cpu_time_s": cpu}
+    return {"metrics": metrics, "runs": runs, "draws": draws}
+
+
+__all__ = ["DIG_SOILS", "run_dig_study", "dig_scenario", "run_soil_study", "soil_study_draws",
+           "soil_study_scenarios", "SOIL_RANGES", "TERRAIN_RANGES"]
