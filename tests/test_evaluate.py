@@ -109,6 +109,7 @@ def test_a_controller_that_returns_nan_fails_its_runs_and_the_rest_go_on(tmp_pat
     (["p+ff+nonsense"], "not one of our kinds"),
     (["{ex}:PIDFeedForward", "--design", "tuned.toml"], "--design: only for one of our kinds"),
     (["{nostep}:make"], "has no step() method"),
+    (["{badreset}:make", "--split", "train"], "reset raised KeyError: 'q0'"),
     (["p+ff", "--suite", "no_such_task"], "unknown suite task 'no_such_task'"),
     (["p+ff", "--split", "validation"], "--split: unknown split 'validation'"),
     (["{vec}:VecPFF", "--suite", "dig", "--split", "train"], "runs on the single-run loop"),
@@ -116,8 +117,11 @@ def test_a_controller_that_returns_nan_fails_its_runs_and_the_rest_go_on(tmp_pat
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
     nostep = tmp_path / "nostep.py"
     nostep.write_text("class C:\n    period = 1e-3\n    def reset(self, *a): pass\ndef make(reference):\n    return C()\n")
+    badreset = tmp_path / "badreset.py"  # its reset raises (before the run's loop: no run to fail)
+    badreset.write_text("class C:\n    period = 1e-3\n    def reset(self, *a): raise KeyError('q0')\n"
+                        "    def step(self, *a): return (0.0, 0.0, 0.0)\ndef make(reference):\n    return C()\n")
     vec = ROOT / "tests" / "test_batch_session.py"
-    argv = [a.format(ex=EXAMPLE, nostep=nostep, vec=vec) for a in argv]
+    argv = [a.format(ex=EXAMPLE, nostep=nostep, badreset=badreset, vec=vec) for a in argv]
     if "--suite" not in argv:
         argv += ["--suite", TINY]
     status = main(["evaluate", *argv, "--out", str(tmp_path / "out")])

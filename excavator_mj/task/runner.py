@@ -71,7 +71,10 @@ class UserController:
 
     def reset(self, t, q, qd=None, p1=None, p2=None):
         self._k = 0
-        return self.inner.reset(t, q, qd, p1, p2)
+        try:
+            return self.inner.reset(t, q, qd, p1, p2)
+        except Exception as exc:  # noqa: BLE001 - the user's reset (called before the run's loop): one line
+            raise UserError(f"controller {self.name}: reset raised {type(exc).__name__}: {exc}") from None
 
     def step(self, t, q, qd=None, p1=None, p2=None):
         out = self.inner.step(t, q, qd, p1, p2)
