@@ -90,7 +90,9 @@ def robustness_markdown(study: dict, rs_index: dict | None = None) -> str:
     """Report section; ``rs_index``: label -> {joint: eq. 20 index} of each DOB."""
     r = study["ranges"]
     lines = [f"## Robustness study: {study['n']} Monte-Carlo plants and loads per controller", "",
-             f"Held out: seed {study['seed']}, never used for tuning (the tuned designs were tuned on the nominal task). "
+             f"Seed {study['seed']}; its draws were never tuned on, but not held out: tuned.toml was tuned on the nominal "
+             "task and on oil and payload variants inside these ranges (its train split, docs/benchmark.md; the benchmark's "
+             "test splits are the held-out numbers). "
              f"Uniform draws: payload {r['plant.payload_kg'][0]:g}–{r['plant.payload_kg'][1]:g} kg, bulk modulus "
              f"{r['plant.bulk_modulus'][0] / 1e9:g}–{r['plant.bulk_modulus'][1] / 1e9:g} GPa, supply "
              f"{r['plant.supply_pressure'][0] / 1e6:g}–{r['plant.supply_pressure'][1] / 1e6:g} MPa, each joint's spool lag × "
