@@ -46,6 +46,13 @@ def test_the_vector_env_equals_n_single_envs_step_for_step():
     assert isinstance(venv, TrackVectorEnv) and isinstance(venv, gym.vector.VectorEnv)
     assert venv.single_action_space.shape == (3,) and venv.observation_space.shape == (n, 28)
     singles = [gym.make(TRACK_ID, overrides=SHORT, randomize=RANDOM) for _ in range(n)]
+    a0 = np.tile(np.array([0.4, -0.2, 0.1], dtype=np.float32), (n, 1))
+    venv.reset(seed=[11, 12, 13])  # one seed per env, as gymnasium's vector envs take them: the same loads
+    by_list = venv.step(a0)[0]
+    venv.reset(seed=[13, 12, 11])
+    assert not np.array_equal(venv.step(a0)[0], by_list)  # (the loads do show in one step's observation)
+    venv.reset(seed=11)  # an int: env k gets seed 11 + k
+    assert np.array_equal(venv.step(a0)[0], by_list)
     o, _ = venv.reset(seed=11)
     so = [s.reset(seed=11 + k)[0] for k, s in enumerate(singles)]
     assert np.array_equal(o, np.stack(so))

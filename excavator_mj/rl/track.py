@@ -436,10 +436,11 @@ class TrackVectorEnv(VectorEnv):
         self._renderer = None
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        per_env = isinstance(seed, (list, tuple))  # one seed per env (gymnasium's VectorEnv.reset takes an int only)
+        super().reset(seed=None if per_env else seed)
         n = self.num_envs
         if seed is not None:
-            seeds = list(seed) if isinstance(seed, (list, tuple)) else [int(seed) + i for i in range(n)]
+            seeds = list(seed) if per_env else [int(seed) + i for i in range(n)]
             if len(seeds) != n:
                 raise UserError(f"Track-v0: reset(seed=...) needs {n} seeds, got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
