@@ -112,7 +112,7 @@ def test_a_controller_that_returns_nan_fails_its_runs_and_the_rest_go_on(tmp_pat
     (["{badreset}:make", "--split", "train"], "reset raised KeyError: 'q0'"),
     (["p+ff", "--suite", "no_such_task"], "unknown suite task 'no_such_task'"),
     (["p+ff", "--split", "validation"], "--split: unknown split 'validation'"),
-    (["{vec}:VecPFF", "--suite", "dig", "--split", "train"], "runs on the single-run loop"),
+    (["{vec}:VecPFF", "--suite", "dig", "--split", "train"], "does not dig yet"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
     nostep = tmp_path / "nostep.py"
@@ -137,7 +137,7 @@ TASKS = bm.suite_names()
 
 def test_the_suite_has_its_tasks():
     assert set(TASKS) >= {"paper_line", "level_line", "arc", "machine_pumps", "dig"}
-    assert bm.load_task("dig").engine == "single" and bm.load_task("machine_pumps").params == "machine"
+    assert bm.load_task("dig").engine == "batch" and bm.load_task("machine_pumps").params == "machine"
     assert bm.load_task("arc").base["trajectory.sagitta"] != 0
 
 
@@ -146,16 +146,17 @@ def test_train_and_test_are_disjoint_and_test_is_reproducible(name):
     task = bm.load_task(name)
     train, test = bm.split_cases(task, "train"), bm.split_cases(task, "test")
     assert train and len(test) == task.test_n > 0
-    merged = lambda c: {**task.base, **c}  # noqa: E731
-    assert not any(merged(a) == merged(b) for _, a in train for _, b in test)  # no shared scenario
+    # no shared scenario: compared resolved (an override dict's keys differ between the splits, a
+    # test draw that lands on a train case's values would not)
+    resolved_train = [bm.scenario_of(task, case) for _, case in train]  # (each case a valid scenario)
+    resolved_test = [bm.scenario_of(task, case) for _, case in test]
+    assert not any(a == b for a in resolved_train for b in resolved_test)
     assert not {n for n, _ in train} & {n for n, _ in test}
     assert bm.split_cases(task, "test") == test  # reproducible from the file's seed
     assert bm.draw(task, seed=task.test_seed + 1) != test
     for _, case in test:  # inside the stated ranges
         for k, (lo, hi) in task.ranges.items():
             assert lo <= case[k] <= hi
-    for _, case in [*train, *test]:  # every case a valid scenario
-        bm.scenario_of(task, case)
 
 
 def test_test_seeds_differ_from_every_other_seed():
