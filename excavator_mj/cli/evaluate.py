@@ -287,6 +287,8 @@ def run(args) -> int:
         raise UserError(f"--split: unknown split '{args.split}' (choose {', '.join(SPLITS)})")
     if args.limit is not None and args.limit < 1:
         raise UserError(f"--limit: must be >= 1, got {args.limit}")
+    if args.threads < 0:
+        raise UserError(f"--threads: must be >= 0 (0: every core), got {args.threads}")
     tasks = load_suite(args.suite)
     check_output_dir(args.out, OUTPUTS)
     if args.controller in CONTROLLER_KINDS:
