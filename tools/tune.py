@@ -7,8 +7,9 @@ keys replaced; each runs P + FF, the classical DOB and the H∞ DOB on every cas
 **train** split (never its test split, never ``machine_splits.HELD_OUT``) on the batch engine,
 and the table gives per candidate and controller the worst and the mean of the max tip error
 [cm] over the train split and the warnings. The choice rule: per DOB kind, the smallest
-worst-case max tip error over training (the held-out targets are worst cases), ties within
-0.05 cm to the smaller mean; the gains kp are shared by both DOBs and P + FF.
+worst-case max tip error over training (the held-out targets are worst cases), the worst cases
+compared rounded to 0.05 cm (the same multiple of 0.05 cm is a tie: the smaller mean wins); the
+gains kp are shared by both DOBs and P + FF.
 
     python tools/tune.py --task machine_pumps               # every candidate, a table on stdout
     python tools/tune.py --task machine_pumps --only base,kp646 --json tune.json
@@ -112,8 +113,9 @@ MACHINE.update({
     "r3_bucket_W1_4": {**R2, "bucket.W1": _w1(4.0)},
     "r3_arm_W2_shaped_2": {**R2, "arm.W2": {"num": [2.0, 16.0], "den": [1.0, 80.0]}},
 })
-#: control/tuned.toml's neighbours (its arm/bucket W1 wb 8, W2 0.01, classical 16 rad/s; boom wb 3, classical
-#: 7 rad/s 3rd order)
+#: the first round: neighbours of the hand-tuned control/tuned.toml it was run against (arm/bucket W1 wb 8,
+#: W2 0.01, classical 16 rad/s; boom wb 3, classical 7 rad/s 3rd order); rerun today, each varies the
+#: shipped design (classical 20 rad/s, boom wb 2) instead
 PAPER: dict[str, dict] = {
     "base": {},
     "W1_6": {"weights.W1": _w1(6.0)},
