@@ -45,7 +45,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from excavator_mj.fileio import read_toml, write_text  # noqa: E402
+from excavator_mj.errors import UserError  # noqa: E402
+from excavator_mj.fileio import check_output, read_toml, write_text  # noqa: E402
 from excavator_mj.paths import resolve_control_file  # noqa: E402
 from excavator_mj.studies import benchmark as bm  # noqa: E402
 from excavator_mj.studies.batch_runner import run_tasks  # noqa: E402
@@ -197,6 +198,16 @@ def main(argv=None) -> int:
     if unknown:
         print(f"tune: --only: unknown candidate(s) {', '.join(unknown)} (known: {', '.join(cands)})", file=sys.stderr)
         return 2
+    try:
+        return _tune(args, cands, names)
+    except UserError as exc:  # a bad --json, a broken design or task file: one line, as the CLI does
+        print(f"tune: {exc}", file=sys.stderr)
+        return 2
+
+
+def _tune(args, cands: dict, names: list) -> int:
+    if args.json:
+        check_output(args.json, "--json")  # before the runs, not after them
     task = bm.load_task(args.task)
     base_path = resolve_control_file(task.design)
     base = read_toml(base_path, "design file")
