@@ -1,6 +1,7 @@
-"""The vectorised-controller example on the batch engine (issue 19 item 5): it runs, its
-controller is called once per control period per shard, and it tracks the path about as well as
-our P + FF (a PD + FF from the same design)."""
+"""The vectorised-controller example on the batch engine (issue 19 item 5): it runs and it
+tracks the path about as well as our P + FF (a PD + FF from the same design). That a vectorised
+controller's ``step`` is called once per control period per shard is checked in
+tests/test_batch_session.py (test_a_vectorised_controller_equals_n_single_calls), not here."""
 
 import runpy
 from pathlib import Path
