@@ -5,8 +5,8 @@ beside the task's baselines (P, P + FF, classical DOB, paper-weight and tuned H-
 Our kinds run on the batch engine (``studies.batch_runner.run_tasks``), a user's controller
 (``module:factory`` or ``path/to/file.py:factory``; ``factory(reference)`` returns an object with
 ``period``, ``reset``, ``step``) on the single-run loop, a vectorised one (``vectorized = True``,
-``factory(references)``, docs/interfaces.md) on the batch engine; a dig task runs everything on
-the single-run loop (the batch engine cannot dig). Writes into ``--out`` as one set: ``runs.parquet``
+``factory(references)``, docs/interfaces.md) on the batch engine (refused on a dig case); a task
+with ``engine = "single"`` runs everything on the single-run loop. Writes into ``--out`` as one set: ``runs.parquet``
 (one row per controller and scenario), ``summary.md`` (p50 / p95 / max per controller) and
 ``cdf.png`` (the max tip error's CDF per controller). A run whose controller returns the wrong
 shape or NaN is ``failed`` (its ``error`` says the step and time); the others go on.
@@ -147,7 +147,7 @@ def evaluate(tasks, candidate, split: str, *, design: str | None = None, limit: 
     for task in tasks:  # before any run
         if vectorized and task.engine != "batch":
             raise UserError(f"controller '{candidate[1]}': vectorised (vectorized = True), but task {task.name} runs on "
-                            "the single-run loop (the batch engine cannot dig); give a per-scenario factory")
+                            "the single-run loop (engine = \"single\"); give a per-scenario factory")
     rows = []
     for task in tasks:
         cases = split_cases(task, split)[:limit] if limit is not None else split_cases(task, split)
