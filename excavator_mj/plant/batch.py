@@ -512,7 +512,7 @@ class DigMembers:
 
     def __init__(self, loads, datas, sims):
         n = len(loads)
-        self.loads = loads
+        self.loads = list(loads)
         self.dad = np.zeros((n, bl.NDIGADDR), dtype=np.int64)
         self.dsz = np.zeros((n, bl.NDIGSIZE), dtype=np.int64)
         self.dpar = np.zeros((n, bl.NDIGPAR))
@@ -520,54 +520,63 @@ class DigMembers:
         self.anchors = np.zeros((n, 3, 3))
         self.tipvel = np.zeros((n, 2))
         for k, ld in enumerate(loads):
-            if not isinstance(ld, DigLoad):
-                continue
-            dig = ld.dig
-            x0, dx, width, cap, spill, tab, grid, v0, slope_len, ext, tool = ld._args
-            j = sims[k].info.joint_id[0]
-            anchors = datas[k].xanchor[j:j + 3]
-            bm, bip, bin_, biq = ld._arrays
-            a = self.dad[k]
-            a[bl.DA_STATE] = _address(dig.state)
-            a[bl.DA_H] = _address(dig.terrain.h)
-            a[bl.DA_TAB] = _address(tab)
-            a[bl.DA_EXT] = _address(ext, tab.shape[:3] + (3,))
-            a[bl.DA_GRID] = _address(grid)
-            a[bl.DA_TOOL] = _address(tool)
-            a[bl.DA_LOG] = _address(ld._log)
-            a[bl.DA_EXTRA] = _address(ld.extra)
-            a[bl.DA_POINT] = _address(ld.application_point, (1, 3))
-            a[bl.DA_EMPTY] = _address(ld.empty)
-            a[bl.DA_FILLCOM] = _address(ld.fill_com, (3,))
-            a[bl.DA_APPLIED] = _address(ld._applied, (1,))
-            a[bl.DA_BMASS] = _address(bm)
-            a[bl.DA_BIPOS] = _address(bip, (bm.shape[0], 3))
-            a[bl.DA_BINERTIA] = _address(bin_, (bm.shape[0], 3))
-            a[bl.DA_BIQUAT] = _address(biq, (bm.shape[0], 4))
-            a[bl.DA_ANCHOR] = _address(anchors, (3, 3))
-            a[bl.DA_ANGLES] = _address(ld.angles)
-            z = self.dsz[k]
-            z[bl.DS_ON] = 1
-            z[bl.DS_NODES] = dig.terrain.h.shape[0]
-            z[bl.DS_NA], z[bl.DS_ND], z[bl.DS_NS] = tab.shape[:3]
-            if tab.shape[3] != 2 or grid.shape != (9,):
-                raise ValueError("dig member: the soil table must be (na, nd, ns, 2) on a 9-entry grid")
-            z[bl.DS_LOGROWS] = ld._log.shape[0]
-            if ld._log.shape[1] != 7:
-                raise ValueError("dig member: the load's log must have 7 columns")
-            z[bl.DS_EXTRAROWS] = ld.extra.shape[0]
-            z[bl.DS_NBODY] = bm.shape[0]
-            z[bl.DS_BODY] = ld.body
-            z[bl.DS_ACTUAL] = 1 if ld.qpos.shape == (3,) else 0
-            z[bl.DS_ANGLES] = ld.angles.shape[0]
-            z[bl.DS_STATE], z[bl.DS_GRID], z[bl.DS_TOOL], z[bl.DS_EMPTY] = (dig.state.shape[0], grid.shape[0],
-                                                                           tool.shape[0], ld.empty.shape[0])
-            p = self.dpar[k]
-            p[[bl.DP_X0, bl.DP_DX, bl.DP_WIDTH, bl.DP_CAP, bl.DP_SPILL, bl.DP_V0, bl.DP_SLOPELEN]] = (
-                x0, dx, width, cap, spill, v0, slope_len)
-            p[bl.DP_EXTRAPER], p[bl.DP_SMAX], p[bl.DP_DENSITY] = ld.extra_period, ld.s_max, ld.density
-            p[bl.DP_ASPECT], p[bl.DP_ANGLEPER] = ld.aspect, ld.period
-            self.dn[k] = ld._n  # the rows its probe at t = 0 logged
+            self.set(k, ld, datas[k], sims[k])
+
+    def set(self, k: int, ld, data, sim) -> None:
+        """Member k's row: its ``DigLoad`` ``ld`` (bound to the model its MjData ``data`` steps
+        with) or, for any other load, no dig (``BatchSession`` sets a member again at a restart)."""
+        self.loads[k] = ld
+        self.dad[k], self.dsz[k], self.dpar[k], self.dn[k] = 0, 0, 0.0, 0
+        if isinstance(ld, DigLoad):
+            self._set(k, ld, data, sim)
+
+    def _set(self, k, ld, data, sim) -> None:
+        dig = ld.dig
+        x0, dx, width, cap, spill, tab, grid, v0, slope_len, ext, tool = ld._args
+        j = sim.info.joint_id[0]
+        anchors = data.xanchor[j:j + 3]
+        bm, bip, bin_, biq = ld._arrays
+        a = self.dad[k]
+        a[bl.DA_STATE] = _address(dig.state)
+        a[bl.DA_H] = _address(dig.terrain.h)
+        a[bl.DA_TAB] = _address(tab)
+        a[bl.DA_EXT] = _address(ext, tab.shape[:3] + (3,))
+        a[bl.DA_GRID] = _address(grid)
+        a[bl.DA_TOOL] = _address(tool)
+        a[bl.DA_LOG] = _address(ld._log)
+        a[bl.DA_EXTRA] = _address(ld.extra)
+        a[bl.DA_POINT] = _address(ld.application_point, (1, 3))
+        a[bl.DA_EMPTY] = _address(ld.empty)
+        a[bl.DA_FILLCOM] = _address(ld.fill_com, (3,))
+        a[bl.DA_APPLIED] = _address(ld._applied, (1,))
+        a[bl.DA_BMASS] = _address(bm)
+        a[bl.DA_BIPOS] = _address(bip, (bm.shape[0], 3))
+        a[bl.DA_BINERTIA] = _address(bin_, (bm.shape[0], 3))
+        a[bl.DA_BIQUAT] = _address(biq, (bm.shape[0], 4))
+        a[bl.DA_ANCHOR] = _address(anchors, (3, 3))
+        a[bl.DA_ANGLES] = _address(ld.angles)
+        z = self.dsz[k]
+        z[bl.DS_ON] = 1
+        z[bl.DS_NODES] = dig.terrain.h.shape[0]
+        z[bl.DS_NA], z[bl.DS_ND], z[bl.DS_NS] = tab.shape[:3]
+        if tab.shape[3] != 2 or grid.shape != (9,):
+            raise ValueError("dig member: the soil table must be (na, nd, ns, 2) on a 9-entry grid")
+        z[bl.DS_LOGROWS] = ld._log.shape[0]
+        if ld._log.shape[1] != 7:
+            raise ValueError("dig member: the load's log must have 7 columns")
+        z[bl.DS_EXTRAROWS] = ld.extra.shape[0]
+        z[bl.DS_NBODY] = bm.shape[0]
+        z[bl.DS_BODY] = ld.body
+        z[bl.DS_ACTUAL] = 1 if ld.qpos.shape == (3,) else 0
+        z[bl.DS_ANGLES] = ld.angles.shape[0]
+        z[bl.DS_STATE], z[bl.DS_GRID], z[bl.DS_TOOL], z[bl.DS_EMPTY] = (dig.state.shape[0], grid.shape[0],
+                                                                       tool.shape[0], ld.empty.shape[0])
+        p = self.dpar[k]
+        p[[bl.DP_X0, bl.DP_DX, bl.DP_WIDTH, bl.DP_CAP, bl.DP_SPILL, bl.DP_V0, bl.DP_SLOPELEN]] = (
+            x0, dx, width, cap, spill, v0, slope_len)
+        p[bl.DP_EXTRAPER], p[bl.DP_SMAX], p[bl.DP_DENSITY] = ld.extra_period, ld.s_max, ld.density
+        p[bl.DP_ASPECT], p[bl.DP_ANGLEPER] = ld.aspect, ld.period
+        self.dn[k] = ld._n  # the rows its probe at t = 0 logged
 
     def sync(self) -> None:
         """Each load's count of logged rows after a block of steps."""
@@ -692,7 +701,8 @@ class BatchSession:
 
     ``duration`` [s] (one per member or one for all): a member finishes after its last step
     (``steps = round(duration / dt)``), as a single run does; ``period`` a multiple of ``dt``.
-    ``loads``: None or objects with ``tabulate(times)`` (``HarmonicLoad``). ``fields``: the
+    ``loads``: None, objects with ``tabulate(times)`` (``HarmonicLoad``) or ``terrain.DigLoad``s (their
+    soil force stepped inside the loop, each member its own load, as in a batch run). ``fields``: the
     record fields to keep (None: all; an empty tuple: no record). ``controllers``: None, or one
     of our stacked controllers per member (``make_controller``, all of one period dividing
     ``period``): then each member runs it at its own rate inside the loop and the command given
@@ -815,11 +825,32 @@ class BatchSession:
             self.tcol = idx.index(0) if 0 in idx else -1  # column 0 is t
             self.rec = RECORD_BLOCKS.take((n, nmax + 1, len(idx)))
         self.rec_row = np.zeros((n, 1, kn.WIDTH))
-        self.datas = [mujoco.MjData(s.model) for s in self.sims]
-        self.mptr = np.array([s.model._address for s in self.sims], dtype=np.int64)
+        # each member's model: its plant's, or its own copy once a dig load writes the fill's mass into it
+        self.models = [s.model for s in self.sims]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.mptr = np.array([m._address for m in self.models], dtype=np.int64)
         self.dptr = np.array([d._address for d in self.datas], dtype=np.int64)
         self.ad = bl.addresses(self.datas, [s.info.tip_site for s in self.sims], [s.info.bucket_body for s in self.sims],
                                [s.info.joint_qpos[0] for s in self.sims], [s.info.joint_dof[0] for s in self.sims])
+        # the dig members (DigLoads: their soil force inside the loop, batch_loop.run_segment's dig)
+        self.dig = DigMembers([None] * n, self.datas, self.sims)
+        self.has_dig = False
+
+    def _own_model(self, k: int) -> None:
+        """Member k on its own copy of its plant's model (a dig load writes the fill's mass into
+        it), its bucket body back to the plant's (empty) at every call."""
+        sim, base = self.sims[k], self.sims[k].model
+        if self.models[k] is base:
+            m = copy.deepcopy(base)
+            d = mujoco.MjData(m)
+            self.models[k], self.datas[k] = m, d
+            self.mptr[k], self.dptr[k] = m._address, d._address
+            self.ad[k] = bl.addresses([d], [sim.info.tip_site], [sim.info.bucket_body], [sim.info.joint_qpos[0]],
+                                      [sim.info.joint_dof[0]])[0]
+        else:
+            m = self.models[k]
+            for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat"):
+                np.copyto(getattr(m, name), getattr(base, name))
 
     # -- members at t = 0 --------------------------------------------------------------------
     def _init_member(self, k: int, q0=None, load=None) -> None:
@@ -834,7 +865,17 @@ class BatchSession:
         sim.check_pose(q0)
         check_pilot_delay(p, float(self.durations[k]))
         self.tables[k] = 0.0
-        if load is not None:
+        if self.models[k] is not sim.model:
+            self._own_model(k)  # the empty bucket again
+        if isinstance(load, DigLoad):  # its soil force inside the loop (DigMembers), as BatchSimulator.run's
+            if any(ld is load for j, ld in enumerate(self.dig.loads) if j != k):
+                raise UserError("loads: every dig member needs its own DigLoad (its terrain, fill and log)")
+            if load.body >= 0:  # the fill's mass goes into this member's own model
+                self._own_model(k)
+                load.bind_model(self.models[k])
+            self.tables[k, 0] = _dig_probe(sim, q0, load)
+            self.any_load = self.has_dig = True
+        elif load is not None:
             tab = np.asarray(load.tabulate(np.arange(steps + 1) * dt), dtype=float)
             if tab.shape != (steps + 1, 2) or not np.all(np.isfinite(tab)):
                 raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
@@ -853,10 +894,11 @@ class BatchSession:
         self.state[k, : hyd.state.shape[1]] = hyd.state[0]
         self.cyl[k], self.simc[k] = hyd.cyl[0], hyd.simc[0]
         d = self.datas[k]
-        mujoco.mj_resetData(sim.model, d)
+        mujoco.mj_resetData(self.models[k], d)
         d.qpos[:] = full_q0
         if preload is not None:
             d.qfrc_applied[:] = preload
+        self.dig.set(k, load, d, sim)
         # the sensors: the ring full of the rest state, the noise stream from its start
         rest = np.concatenate([q0, np.zeros(3), self.state[k, kn.P1], self.state[k, kn.P2]])
         self.hist[k] = rest
@@ -934,7 +976,10 @@ class BatchSession:
                        self.ctl_out, self.xnext, self.nx, self.iu, self.comp, self.resid, self.cmd, self.ref, self.dhat,
                        self._ten_len, self._ten_vel, self.cyl, self.simc, self.forces, self.friction, self.any_load,
                        self.tables, self.fext, self._tip, self._com, self.xfrc, self.rec_row, self.damping,
-                       self.recording, self.rec, self.keep, self.tcol)
+                       self.recording, self.rec, self.keep, self.tcol, self.has_dig, self.dig.dad, self.dig.dsz,
+                       self.dig.dpar, self.dig.dn, self.dig.anchors, self.dig.tipvel)
+        if self.has_dig:
+            self.dig.sync()
         self.g += nsteps
         self.local[before & (self.status == 0)] += nsteps
         return self.sensed

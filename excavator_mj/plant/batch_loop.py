@@ -269,6 +269,29 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
 
 
 @numba.njit(**kn._JIT)
+def _dig_loads(i, local, per_member, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext):
+    """Every running dig member's soil force of its step into ``fext[s]`` (:func:`_dig_member`):
+    the step is ``i`` (:func:`run_dig_steps`: all members at one step) or, with ``per_member``,
+    ``local[s] + i`` (:func:`run_segment`: each member at its own step)."""
+    for s in range(status.shape[0]):
+        if status[s] == 0 and dsz[s, DS_ON] != 0:
+            k = local[s] + i if per_member else i
+            _dig_member(s, k * dt, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext)
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def _dig_apply(status, dad, dsz, fext, com, xfrc):
+    """Every running dig member's wrench re-applied at its point of action (the blade's centre
+    of pressure, ``kernel.apply_tip_force`` as ``Simulator.run`` calls it), over the tip wrench."""
+    for s in range(status.shape[0]):
+        if status[s] == 0 and dsz[s, DS_ON] != 0:
+            point = numba.carray(_f64(dad[s, DA_POINT]), (1, 3))
+            kn.apply_tip_force(fext[s:s + 1], point, com[s:s + 1], xfrc[s:s + 1])
+    return 0
+
+
+@numba.njit(**kn._JIT)
 def run_dig_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
                   ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
                   active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx,
@@ -294,9 +317,7 @@ def run_dig_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, comma
                 _mj_step1(mptr[s], dptr[s])
         _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, True)
         fext_i = tables[i]
-        for s in range(n):
-            if status[s] == 0 and dsz[s, DS_ON] != 0:
-                _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext_i)
+        _dig_loads(i, steps, False, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext_i)
         if has_commands:
             for s in range(n):
                 if open_loop[s] and status[s] == 0:
@@ -313,10 +334,7 @@ def run_dig_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, comma
                       active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
                       nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, True,
                       tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
-        for s in range(n):
-            if status[s] == 0 and dsz[s, DS_ON] != 0:
-                point = numba.carray(_f64(dad[s, DA_POINT]), (1, 3))
-                kn.apply_tip_force(fext_i[s:s + 1], point, com[s:s + 1], xfrc[s:s + 1])
+        _dig_apply(status, dad, dsz, fext_i, com, xfrc)
         running = 0
         for s in range(n):
             st = status[s]
@@ -424,7 +442,7 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
                 qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, residual, dob_ratio, tl,
                 z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, comp,
                 resid, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, fext, tip,
-                com, xfrc, rec_row, damping, recording, rec, keep, tcol):
+                com, xfrc, rec_row, damping, recording, rec, keep, tcol, dig, dad, dsz, dpar, dn, anchors, tipvel):
     """One control period of a session (``batch.BatchSession``): from the pause at global step
     ``g0`` (every running member after its ``mj_step1`` and sensor sample of that step, waiting
     for its command) through ``nsteps`` steps to the next pause at ``g0 + nsteps``, where the
@@ -441,8 +459,11 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
     ``recording``: the ``keep`` columns of a scratch row into ``rec[s, local]``, the time
     column ``tcol`` the member's own), ``mj_step2``. A member finishes after its step
     ``end_step[s]`` (FINISHED, its rows ``end_step + 1``); one stopped by the kernels or by
-    MuJoCo gets ``fail_step`` (its own step) as in :func:`run_steps`. Returns the number of
-    members still running."""
+    MuJoCo gets ``fail_step`` (its own step) as in :func:`run_steps`. With ``dig``, the dig
+    members (``dsz[s, DS_ON]``; the tables of ``plant.batch.DigMembers``) get their soil force
+    as in :func:`run_dig_steps` (the same :func:`_dig_loads` before the step's command and
+    hydraulics, :func:`_dig_apply` after the tip load), the others their tabulated load.
+    Returns the number of members still running."""
     n = status.shape[0]
     running = 0
     for j in range(nsteps + 1):
@@ -465,6 +486,8 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
             kn.sensors_step(i, 0, False, qpos, qvel, state, hist, sens, noise1, sensed, status, active)
         if j == nsteps:
             break
+        if dig:
+            _dig_loads(j, local, True, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext)
         if residual and j % dob_ratio == 0:
             for s in range(n):
                 tl[s] = (local[s] + j) * dt
@@ -475,11 +498,13 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
             kn.seal_friction_step(ten_vel, cyl, status, forces)
         if any_load:
             for s in range(n):
-                if status[s] == 0:
+                if status[s] == 0 and dsz[s, DS_ON] == 0:
                     li = min(local[s] + j, tables.shape[1] - 1)
                     fext[s, 0] = tables[s, li, 0]
                     fext[s, 1] = tables[s, li, 1]
             kn.apply_tip_force(fext, tip, com, xfrc)
+            if dig:
+                _dig_apply(status, dad, dsz, fext, com, xfrc)
         if recording:
             kn.record_rows(rec_row, 0, 0.0, qpos, qvel, tip, ten_len, ten_vel, state, cmd, fext, ref, dhat, damping,
                            status, sensed)
