@@ -19,6 +19,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -80,13 +81,14 @@ class TrackConfig:
     nthread: int = 0
     render_width: int = 480
     render_height: int = 360
+    ENV: ClassVar[str] = "Track-v0"  # the id's name in messages
 
     @classmethod
     def of(cls, kwargs: dict) -> "TrackConfig":
         names = {f.name for f in fields(cls)}
         for k in kwargs:
             if k not in names:
-                raise UserError(f"Track-v0: unknown setting {k!r} (settings: {', '.join(sorted(names))})")
+                raise UserError(f"{cls.ENV}: unknown setting {k!r} (settings: {', '.join(sorted(names))})")
         cfg = cls(**kwargs)
         cfg.check()
         return cfg
@@ -96,7 +98,7 @@ class TrackConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or \
                     (v <= lo if strict else v < lo):
-                raise UserError(f"Track-v0: {name} must be a finite number {'>' if strict else '>='} {lo}, got {v!r}")
+                raise UserError(f"{self.ENV}: {name} must be a finite number {'>' if strict else '>='} {lo}, got {v!r}")
 
         number("control_period")
         number("residual_scale", strict=False)
@@ -105,54 +107,60 @@ class TrackConfig:
         number("max_tip_error")
         number("termination_penalty", strict=False)
         if self.mode not in MODES:
-            raise UserError(f"Track-v0: mode must be one of {MODES}, got {self.mode!r}")
+            raise UserError(f"{self.ENV}: mode must be one of {MODES}, got {self.mode!r}")
         la = self.lookahead
         if not (isinstance(la, (list, tuple)) and la and all(isinstance(j, int) and not isinstance(j, bool)
                                                               and 0 <= j <= 10000 for j in la)):
-            raise UserError(f"Track-v0: lookahead must be a list of control-period counts >= 0, got {la!r}")
+            raise UserError(f"{self.ENV}: lookahead must be a list of control-period counts >= 0, got {la!r}")
         if not isinstance(self.overrides, dict):
-            raise UserError("Track-v0: overrides must be a table of dotted keys")
+            raise UserError(f"{self.ENV}: overrides must be a table of dotted keys")
         if not isinstance(self.randomize, dict):
-            raise UserError("Track-v0: randomize must be a table {\"disturbance.KEY\": [lo, hi]}")
+            raise UserError(f"{self.ENV}: randomize must be a table {{\"disturbance.KEY\": [lo, hi]}}")
         for k, v in self.randomize.items():
             if not (isinstance(k, str) and k.startswith("disturbance.")):
-                raise UserError(f"Track-v0: randomize.{k}: only the load's keys (disturbance.*) can be drawn per episode")
+                raise UserError(f"{self.ENV}: randomize.{k}: only the load's keys (disturbance.*) can be drawn per episode")
             try:
                 lo, hi = (float(x) for x in v)
             except (TypeError, ValueError):
                 lo = hi = math.nan
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise UserError(f"Track-v0: randomize.{k}: expected [lo, hi] finite numbers, lo <= hi, got {v!r}")
+                raise UserError(f"{self.ENV}: randomize.{k}: expected [lo, hi] finite numbers, lo <= hi, got {v!r}")
         if isinstance(self.nthread, bool) or not isinstance(self.nthread, int) or self.nthread < 0:
-            raise UserError(f"Track-v0: nthread must be an integer >= 0, got {self.nthread!r}")
+            raise UserError(f"{self.ENV}: nthread must be an integer >= 0, got {self.nthread!r}")
         for name in ("render_width", "render_height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 16 <= v <= 4096:
-                raise UserError(f"Track-v0: {name} must be an integer in [16, 4096], got {v!r}")
+                raise UserError(f"{self.ENV}: {name} must be an integer in [16, 4096], got {v!r}")
 
 
 class _Core:
     """N plants of the task on sessions of the batch engine (its shards): spaces, reward,
     observation, per-member restarts."""
 
+    KIND, OTHER = "line", "excavator_mj/Dig-v0"
+
+    @staticmethod
+    def scenario_path(cfg):
+        return cfg.scenario
+
     def __init__(self, cfg: TrackConfig, n: int, record: bool):
         self.cfg, self.n = cfg, int(n)
         if self.n < 1:
-            raise UserError(f"Track-v0: num_envs must be >= 1, got {n!r}")
-        self.scn = load_scenario(cfg.scenario, dict(cfg.overrides), params=cfg.params)
-        if self.scn["trajectory"].get("kind", "line") != "line":
-            raise UserError("Track-v0: trajectory.kind must be 'line' (Dig-v0 waits for digging on the batch engine)")
+            raise UserError(f"{cfg.ENV}: num_envs must be >= 1, got {n!r}")
+        self.scn = load_scenario(self.scenario_path(cfg), dict(cfg.overrides), params=cfg.params)
+        if self.scn["trajectory"].get("kind", "line") != self.KIND:
+            raise UserError(f"{cfg.ENV}: trajectory.kind must be {self.KIND!r} ({self.OTHER} is the other task)")
         self.sim = Simulator(scenario_params(self.scn))
         dt = self.dt = self.sim.dt
         ratio = int(round(cfg.control_period / dt))
         if ratio < 1 or abs(ratio * dt - cfg.control_period) > 1e-9:
-            raise UserError(f"Track-v0: control_period {cfg.control_period} s must be a multiple of the step {dt} s")
+            raise UserError(f"{self.cfg.ENV}: control_period {cfg.control_period} s must be a multiple of the step {dt} s")
         self.ratio, self.period = ratio, ratio * dt
         ctls = None
         if cfg.mode == "residual":
             des = load_design(cfg.residual_design)
             if ratio % int(round(des.period / dt)):
-                raise UserError(f"Track-v0: control_period {cfg.control_period} s must be a multiple of the "
+                raise UserError(f"{self.cfg.ENV}: control_period {cfg.control_period} s must be a multiple of the "
                                 f"design's period {des.period} s (mode residual)")
             self.reference = build_reference(self.scn, self.sim, des.period)
             ctl = make_controller(cfg.residual_kind, des, reference=self.reference, period=des.period)
@@ -162,14 +170,14 @@ class _Core:
         ref = self.reference
         self.horizon = int(round(ref.duration / dt)) // ratio  # actions per episode
         if self.horizon < 1:
-            raise UserError(f"Track-v0: the path ({ref.duration} s) is shorter than one control period")
+            raise UserError(f"{self.cfg.ENV}: the path ({ref.duration} s) is shorter than one control period")
         times = np.minimum(np.arange(self.horizon + 1 + max(cfg.lookahead)) * self.period, ref.duration)
         self.theta_ctl = ref.at(times)
         self.tip_ctl = ref.tip_at(times[: self.horizon + 1])
         self.lookahead = np.asarray(cfg.lookahead, dtype=np.int64)
         for k, (lo, hi) in cfg.randomize.items():  # the drawn values' range is checked once, at both ends
             for v in (lo, hi):
-                load_scenario(cfg.scenario, {**cfg.overrides, k: float(v)}, params=cfg.params)
+                load_scenario(self.scenario_path(cfg), {**cfg.overrides, k: float(v)}, params=cfg.params)
         self.batch = BatchSimulator.of(self.sim, self.n, nthread=cfg.nthread)
         shards = self.batch.shards()
         fields_ = None if record else ()
@@ -192,19 +200,25 @@ class _Core:
         self.obs_lo, self.obs_hi = lo.astype(np.float32), (-lo).astype(np.float32)
         self.obs_lo[6:12], self.obs_hi[6:12] = OBS_P_LO, OBS_P_HI
         self.obs_hi[-1] = 1.0
+        xlo, xhi = self.extra_bounds()  # the task's own observations, after the progress
+        self.obs_lo = np.concatenate([self.obs_lo, np.asarray(xlo, dtype=np.float32)])
+        self.obs_hi = np.concatenate([self.obs_hi, np.asarray(xhi, dtype=np.float32)])
         self.observation_space = spaces.Box(self.obs_lo, self.obs_hi, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
 
     # -- episodes -----------------------------------------------------------------------------
     def load(self, rng: np.random.Generator):
         """The harmonic load of an episode (``randomize`` drawn from ``rng``)."""
-        scn = self.scn
+        return build_load(self.drawn(self.scn, rng), self.reference, self.dt)
+
+    def drawn(self, scn: dict, rng: np.random.Generator) -> dict:
+        """``scn`` with the ``randomize`` keys drawn from ``rng`` (in the keys' sorted order)."""
         if self.cfg.randomize:
             d = dict(scn["disturbance"])
             for k, (lo, hi) in sorted(self.cfg.randomize.items()):
                 d[k.split(".", 1)[1]] = float(rng.uniform(float(lo), float(hi)))
             scn = {**scn, "disturbance": d}
-        return build_load(scn, self.reference, self.dt)
+        return scn
 
     def restart(self, members, loads) -> None:
         """Members (indices) from t = 0 with their loads; the others stay where they are."""
@@ -273,9 +287,17 @@ class _Core:
         idx = np.minimum(self.k[:, None] + self.lookahead[None, :], len(self.theta_ctl) - 1)
         ahead = self.theta_ctl[idx].reshape(self.n, -1)
         obs = np.concatenate([s[:, 0:6], s[:, 6:12] * PRESSURE_SCALE, ahead,
-                              (self.k / self.horizon)[:, None]], axis=1)
+                              (self.k / self.horizon)[:, None], self.extra_observation()], axis=1)
         obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
         return np.clip(obs, self.obs_lo, self.obs_hi, out=obs)
+
+    def extra_bounds(self):
+        """The bounds (lo, hi) of the task's own observations (none for the line)."""
+        return np.zeros(0), np.zeros(0)
+
+    def extra_observation(self) -> np.ndarray:
+        """(n, m) the task's own observations (none for the line)."""
+        return np.zeros((self.n, 0))
 
     def tip_error(self) -> np.ndarray:
         ref = self.tip_ctl[np.minimum(self.k, self.horizon)]
@@ -293,6 +315,10 @@ class _Core:
         reward = reward - cfg.termination_penalty * terminated
         return reward, terminated, truncated, e
 
+    def extra_info(self) -> dict:
+        """Per-member numbers the task adds to ``info`` (name -> (n,) array; none for the line)."""
+        return {}
+
     def error(self, m: int):
         j, k = self.where[m]
         return self.sessions[j].error(k)
@@ -301,7 +327,7 @@ class _Core:
         j, k = self.where[m]
         ses = self.sessions[j]
         if not ses.recording:
-            raise UserError("Track-v0: this env keeps no record (record=True to keep one)")
+            raise UserError(f"{self.cfg.ENV}: this env keeps no record (record=True to keep one)")
         return ses.record(k, copy=True)
 
     def data(self, m: int):
@@ -347,13 +373,14 @@ class TrackEnv(gym.Env):
     """One plant on the paper's task (module docstring; ``TrackConfig`` for the settings)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    _config_cls, _core_cls = TrackConfig, _Core
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         if render_mode not in (None, "rgb_array"):
-            raise UserError(f"Track-v0: render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.config = TrackConfig.of(kwargs)
+            raise UserError(f"{self._config_cls.ENV}: render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = self._config_cls.of(kwargs)
         self.render_mode = render_mode
-        self._core = _Core(self.config, 1, True if self.config.record is None else bool(self.config.record))
+        self._core = self._core_cls(self.config, 1, True if self.config.record is None else bool(self.config.record))
         self.observation_space = self._core.observation_space
         self.action_space = self._core.action_space
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self._core.period)}
@@ -373,7 +400,7 @@ class TrackEnv(gym.Env):
     def step(self, action):
         core = self._core
         if core.status[0] != 0:
-            raise UserError("Track-v0: step after the episode ended (call reset)")
+            raise UserError(f"{self._config_cls.ENV}: step after the episode ended (call reset)")
         a = core.advance(np.asarray(action).reshape(1, 3))
         reward, term, trunc, e = core.outcome(a)
         if term[0] or trunc[0]:
@@ -383,6 +410,8 @@ class TrackEnv(gym.Env):
     def _info(self, e):
         core = self._core
         out = {"tip_error": float(e[0]), "time": float(core.k[0] * core.period), "step": int(core.k[0])}
+        for key, v in core.extra_info().items():
+            out[key] = v[0].item()
         err = core.error(0)
         if err and err != "episode ended":
             out["error"] = err
@@ -399,9 +428,9 @@ class TrackEnv(gym.Env):
         """The episode's run record so far (a copy; ``docs/record.md``)."""
         return self._core.record(0)
 
-    def save_rrd(self, path, label: str = "Track-v0 episode"):
+    def save_rrd(self, path, label: str | None = None):
         """The episode so far as a Rerun recording (``review.recording.write_rrd``)."""
-        return _write_rrd(self._core, 0, path, label)
+        return _write_rrd(self._core, 0, path, label or f"{self.config.ENV} episode")
 
     def close(self):
         if self._renderer is not None:
@@ -416,16 +445,17 @@ class TrackVectorEnv(VectorEnv):
     Env i's episodes equal those of a :class:`TrackEnv` reset with ``seed + i`` step for step."""
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    _config_cls, _core_cls = TrackConfig, _Core
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
         if render_mode not in (None, "rgb_array"):
-            raise UserError(f"Track-v0: render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise UserError(f"{self._config_cls.ENV}: render_mode must be None or 'rgb_array', got {render_mode!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise UserError(f"Track-v0: num_envs must be an integer >= 1, got {num_envs!r}")
-        self.config = TrackConfig.of(kwargs)
+            raise UserError(f"{self._config_cls.ENV}: num_envs must be an integer >= 1, got {num_envs!r}")
+        self.config = self._config_cls.of(kwargs)
         self.render_mode = render_mode
         self.num_envs = num_envs
-        self._core = _Core(self.config, num_envs, bool(self.config.record))
+        self._core = self._core_cls(self.config, num_envs, bool(self.config.record))
         self.single_observation_space = self._core.observation_space
         self.single_action_space = self._core.action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -442,7 +472,7 @@ class TrackVectorEnv(VectorEnv):
         if seed is not None:
             seeds = list(seed) if per_env else [int(seed) + i for i in range(n)]
             if len(seeds) != n:
-                raise UserError(f"Track-v0: reset(seed=...) needs {n} seeds, got {len(seeds)}")
+                raise UserError(f"{self._config_cls.ENV}: reset(seed=...) needs {n} seeds, got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         core = self._core
         core.restart(list(range(n)), [core.load(g) for g in self._rngs])
@@ -468,8 +498,11 @@ class TrackVectorEnv(VectorEnv):
     def _info(self, e):
         core = self._core
         ones = np.ones(self.num_envs, dtype=bool)
-        return {"tip_error": e.copy(), "_tip_error": ones, "time": core.k * core.period, "_time": ones.copy(),
-                "step": core.k.copy(), "_step": ones.copy()}
+        out = {"tip_error": e.copy(), "_tip_error": ones, "time": core.k * core.period, "_time": ones.copy(),
+               "step": core.k.copy(), "_step": ones.copy()}
+        for key, v in core.extra_info().items():
+            out[key], out[f"_{key}"] = v, ones.copy()
+        return out
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -484,7 +517,7 @@ class TrackVectorEnv(VectorEnv):
 
     def save_rrd(self, path, i: int = 0, label: str | None = None):
         """Env i's episode so far as a Rerun recording (``record=True``)."""
-        return _write_rrd(self._core, i, path, label or f"Track-v0 env {i}")
+        return _write_rrd(self._core, i, path, label or f"{self.config.ENV} env {i}")
 
     def close_extras(self, **kwargs):
         if self._renderer is not None:
