@@ -104,3 +104,25 @@ def test_our_controllers_commands_sent_period_by_period_dig_as_run_task_and_a_re
         assert load.dig.fill_volume == one.dig.fill_volume
     with pytest.raises(UserError, match="its own DigLoad"):
         ses.restart([0, 1], loads=[loads[0], loads[0]])
+
+
+def test_a_vectorised_user_pff_digs_through_run_tasks_as_our_pff(setup):
+    """run_tasks with a vectorised controller on dig cases (the session digs): a user's P + FF
+    (tests/test_batch_session.py's VecPFF) in loam and clay equals our p+ff's batch dig run to
+    1e-9, soil force, depth and fill included, and gets the dig metrics."""
+    from test_batch_session import VecPFF
+
+    from excavator_mj.studies.batch_runner import run_tasks
+
+    scn = setup[0]
+    scns = [load_scenario(ROOT / "scenarios" / "dig.toml", {**SHORT, "soil.preset": s}) for s in ("loam", "clay")]
+    ours = run_tasks([(s, "p+ff", "paper.toml") for s in scns], nthread=1)
+    mine = run_tasks(scns, controller=VecPFF, nthread=1)
+    for a, b in zip(ours, mine):
+        assert b.error is None and b.dig is not None
+        for f in FIELDS:  # to 1e-9 of each field's scale (measured: 4e-12 at most; the FF's float order differs)
+            x, y = np.asarray(b.record[f], float), np.asarray(a.record[f], float)
+            assert x.shape == y.shape and np.nanmax(np.abs(x - y)) <= 1e-9 * max(np.nanmax(np.abs(y)), 1e-12), f
+        assert b.metrics["fill_volume_m3"] == pytest.approx(a.metrics["fill_volume_m3"], rel=1e-9)
+        assert b.metrics["drag_tip_error_max_m"] == pytest.approx(a.metrics["drag_tip_error_max_m"], rel=1e-9)
+    assert scn["trajectory"]["kind"] == "dig"

@@ -113,7 +113,6 @@ def test_a_controller_that_returns_nan_fails_its_runs_and_the_rest_go_on(tmp_pat
     (["p+ff", "--suite", "no_such_task"], "unknown suite task 'no_such_task'"),
     (["p+ff", "--split", "validation"], "--split: unknown split 'validation'"),
     (["p+ff", "--threads", "-2"], "--threads: must be >= 0"),
-    (["{vec}:VecPFF", "--suite", "dig", "--split", "train"], "does not dig yet"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
     nostep = tmp_path / "nostep.py"

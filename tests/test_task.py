@@ -138,12 +138,13 @@ def test_reproduce_writes_everything_and_reaches_the_targets(tmp_path):
     (out / "identification").mkdir(parents=True)
     (out / "identification" / "boom_fig4_experiment.png").write_bytes(b"an earlier run's figure")
     (out / "notes.txt").write_text("the user's own")
-    r = _cli("reproduce", "--out", str(out), "--no-studies", cwd=tmp_path)  # the studies: tests/test_studies.py
+    # the studies: tests/test_studies.py; the soil study with 2 draws per controller (its numbers: tests/test_batch_dig.py)
+    r = _cli("reproduce", "--out", str(out), "--no-studies", "--soil-n", "2", cwd=tmp_path)
     assert r.returncode == 0, r.stderr + r.stdout
     assert "reusing" in r.stdout and "the shipped one" in r.stdout
     written = {"fig12_boom.png", "fig12_arm.png", "fig12_bucket.png", "fig13_tip_path.png",
                "fig14_tip_error.png", "report.md", "metrics.json", "reproduce.rrd",
-               "fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_error.png"}
+               "fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_error.png", "fig_soil_study.png"}
     for name in written:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert {p.name for p in out.iterdir() if p.is_file()} == written | {"notes.txt"}  # no mix of old and new

@@ -130,16 +130,15 @@ def _run_vectorized(scns, factory, name, nthread, chunk, keep_records, progress)
     """``run_tasks`` with a vectorised controller: chunk by chunk, each on one batch whose shards
     (on ``nthread`` threads) each get one controller, ``factory(references)``."""
     kind, label = USER_KIND, f"{USER_KIND} ({name})"
-    if any(task_kind(scn) is not TASK_KINDS["line"] for scn in scns):
-        raise UserError(f"controller {name}: a vectorised controller runs on the batch engine's session, which does "
-                        "not dig yet (a dig case: give a per-scenario controller)")
     out: list[TaskRun] = []
     for lo in range(0, len(scns), max(1, int(chunk))):
         part = scns[lo:lo + max(1, int(chunk))]
         params = [scenario_params(scn) for scn in part]
         batch = BatchSimulator(params, nthread=nthread)
-        refs = [build_reference(scn, batch.sims[k], USER_REFERENCE_PERIOD) for k, scn in enumerate(part)]
-        loads = [build_load(scn, refs[k], batch.sims[k].dt) for k, scn in enumerate(part)]
+        tasks = [task_kind(scn) for scn in part]  # the line's harmonic load, or the dig cycle's DigLoad (the session digs)
+        refs = [t.reference(scn, batch.sims[k], USER_REFERENCE_PERIOD) for k, (t, scn) in enumerate(zip(tasks, part))]
+        loads = [t.load(scn, refs[k], batch.sims[k]) for k, (t, scn) in enumerate(zip(tasks, part))]
+        digging = any(t is not TASK_KINDS["line"] for t in tasks)
         metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": label,
                   "design": name, "reference": r.description} for scn, r in zip(part, refs)]
 
@@ -152,16 +151,23 @@ def _run_vectorized(scns, factory, name, nthread, chunk, keep_records, progress)
                 raise UserError(f"controller {name}: the factory raised {type(exc).__name__}: {exc}") from None
 
         t0 = time.perf_counter()
+        fields = None if keep_records else METRIC_FIELDS + (DIG_METRIC_FIELDS if digging else ())
         results = batch.run_vectorized(make, [r.duration for r in refs], q0=[r.theta[0] for r in refs], loads=loads,
-                                       meta=metas, fields=None if keep_records else METRIC_FIELDS,
-                                       name=f"controller {name}")
+                                       meta=metas, fields=fields, name=f"controller {name}")
         wall = (time.perf_counter() - t0) / len(part)
         for k, (res, meta) in enumerate(zip(results, metas)):
             m = metrics(res.record, refs[k], kind=kind, design=name, wall_time=wall, scenario=meta["scenario"])
-            add_tipping_margin(m, res.record, batch.sims[k])
+            sim = batch.sims[k]
+            if getattr(loads[k], "model", None) is not None and loads[k].model is not sim.model:
+                sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it (as _run_chunk)
+                sim.model = loads[k].model
+            add_tipping_margin(m, res.record, sim)
+            if res.record.n_samples >= 2:  # the kind's numbers (a dig run's fill, energy, drag error)
+                m.update(tasks[k].finish(res.record, refs[k], loads[k], wall))
             if res.error:
                 m["error"] = res.error
-            out.append(TaskRun(label, kind, name, res.record if keep_records else None, refs[k], m, res.error))
+            out.append(TaskRun(label, kind, name, res.record if keep_records else None, refs[k], m, res.error,
+                               dig=tasks[k].outcome(loads[k])))
         if progress is not None:
             progress(len(out), len(scns))
     return out
