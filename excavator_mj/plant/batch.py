@@ -438,21 +438,15 @@ class BatchSimulator:
                 k0 = -(-i // ratio)  # the first controller sample at or after step i
                 row_base = k0 - row(k0)
                 end = min(end, (row_base + NOISE_CHUNK) * ratio)
-            if dig is None:
-                left = bl.run_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
-                                    ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
-                                    sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end,
-                                    hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl,
-                                    simc, forces, use_friction, any_load, tables, tip, com, xfrc, rec_view, damping,
-                                    compact, rec, keep, rows)
-            else:
-                left = bl.run_dig_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t,
-                                        has_commands, ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state,
-                                        hist, sens, noise, sensed, status, active, z, iq, ref_tab, ref_of, ref_period,
-                                        ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat,
-                                        ten_len, ten_vel, cyl, simc, forces, use_friction, tables, tip, com, xfrc,
-                                        rec_view, damping, compact, rec, keep, rows, dig.dad, dig.dsz, dig.dpar, dig.dn,
-                                        dig.anchors, dig.tipvel)
+            tabs = dig if dig is not None else _NO_DIG
+            left = bl.run_steps(i, end, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
+                                ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
+                                sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end,
+                                hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl,
+                                simc, forces, use_friction, any_load or dig is not None, tables, tip, com, xfrc,
+                                rec_view, damping, compact, rec, keep, rows, dig is not None, tabs.dad, tabs.dsz,
+                                tabs.dpar, tabs.dn, tabs.anchors, tabs.tipvel)
+            if dig is not None:
                 dig.sync()
             i = end
             if left == 0:
@@ -501,9 +495,24 @@ def _address(a, shape=None) -> int:
     return a.ctypes.data
 
 
+class _NoDig:
+    """The dig tables of a batch without dig members (zero rows: ``run_steps`` with ``dig`` false
+    never reads them; the same array types as :class:`DigMembers`', one compiled loop)."""
+
+    dad = np.zeros((0, bl.NDIGADDR), dtype=np.int64)
+    dsz = np.zeros((0, bl.NDIGSIZE), dtype=np.int64)
+    dpar = np.zeros((0, bl.NDIGPAR))
+    dn = np.zeros(0, dtype=np.int64)
+    anchors = np.zeros((0, 3, 3))
+    tipvel = np.zeros((0, 2))
+
+
+_NO_DIG = _NoDig()
+
+
 class DigMembers:
     """The dig members of a shard (loads that are ``terrain.DigLoad``s) as the compiled loop
-    reads them (``batch_loop.run_dig_steps``): per member the addresses of its load's arrays
+    reads them (``batch_loop.run_steps`` with ``dig``): per member the addresses of its load's arrays
     (state, log, point of action, fill-mass arrays), its terrain's heights, its soil's tables,
     its model's bucket-body arrays and its MjData's joint anchors, with their sizes and the
     scalar parameters. The loop works on those arrays in place, so after the run each

@@ -134,7 +134,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
               ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
               active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu,
               comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, tip, com,
-              xfrc, rec, damping, compact, rec_kept, keep, rows):
+              xfrc, rec, damping, compact, rec_kept, keep, rows, dig, dad, dsz, dpar, dn, anchors, tipvel):
     """Steps ``i0 .. i1 - 1`` of every running simulation (module docstring). ``steps`` (N,)
     each one's last step; ``mptr``, ``dptr`` (N,) its MjModel / MjData addresses, ``ad`` its
     field addresses (:func:`addresses`); ``fail_step`` (N,) gets the step at which a
@@ -144,7 +144,19 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
     Noise rows are ``i // ratio - row_base`` (the caller draws the chunk; ``noisy``).
     The rest are ``kernel.batch_step``'s arguments (with ``compact``, ``rec`` is the scratch
     row; else the record itself, written at row i). Returns the number of running
-    simulations left."""
+    simulations left.
+
+    With ``dig`` (dig members, ``dsz[s, DS_ON]``; ``any_load`` true): per step, after
+    ``mj_step1``, each running dig member's soil force (:func:`_dig_member`, the single run's
+    ``DigLoad`` kernel on the same state) goes into its row of the load table ``tables[i]``,
+    which ``kernel.batch_step`` applies and records like a tabulated load; the wrench is then
+    re-applied at the member's point of action (the blade's centre of pressure,
+    ``kernel.apply_tip_force`` as ``Simulator.run`` calls it). The dig load reads only the state
+    after ``mj_step1`` and writes only its own arrays and its model's bucket body, which the
+    controller and hydraulics do not read, so computing it before them gives the single run's
+    numbers (one difference: a member the hydraulics stop at step i has logged and cut step i
+    too; its record ends before it). ``dad`` .. ``tipvel``: the dig tables
+    (``plant.batch.DigMembers``; zero rows without ``dig``)."""
     n = status.shape[0]
     running = 0
     for i in range(i0, i1):
@@ -153,6 +165,8 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
             if status[s] == 0:
                 _mj_step1(mptr[s], dptr[s])
         _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load)
+        if dig:
+            _dig_loads(i, steps, False, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, tables[i])
         if has_commands:
             for s in range(n):
                 if open_loop[s] and status[s] == 0:
@@ -169,6 +183,8 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
                       active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
                       nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load,
                       tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
+        if dig:
+            _dig_apply(status, dad, dsz, tables[i], com, xfrc)
         running = 0
         for s in range(n):
             st = status[s]
@@ -271,7 +287,7 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
 @numba.njit(**kn._JIT)
 def _dig_loads(i, local, per_member, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext):
     """Every running dig member's soil force of its step into ``fext[s]`` (:func:`_dig_member`):
-    the step is ``i`` (:func:`run_dig_steps`: all members at one step) or, with ``per_member``,
+    the step is ``i`` (:func:`run_steps`: all members at one step) or, with ``per_member``,
     ``local[s] + i`` (:func:`run_segment`: each member at its own step)."""
     for s in range(status.shape[0]):
         if status[s] == 0 and dsz[s, DS_ON] != 0:
@@ -291,86 +307,6 @@ def _dig_apply(status, dad, dsz, fext, com, xfrc):
     return 0
 
 
-@numba.njit(**kn._JIT)
-def run_dig_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
-                  ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
-                  active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx,
-                  iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, tables, tip, com,
-                  xfrc, rec, damping, compact, rec_kept, keep, rows, dad, dsz, dpar, dn, anchors, tipvel):
-    """:func:`run_steps` with dig members (``dsz[s, DS_ON]``): per step, after ``mj_step1``,
-    each running dig member's soil force (:func:`_dig_member`, the single run's ``DigLoad``
-    kernel on the same state) goes into its row of the load table ``tables[i]``, which
-    ``kernel.batch_step`` applies and records like a tabulated load; the wrench is then
-    re-applied at the member's point of action (the blade's centre of pressure,
-    ``kernel.apply_tip_force`` as ``Simulator.run`` calls it). The dig load reads only the state
-    after ``mj_step1`` and writes only its own arrays and its model's bucket body, which the
-    controller and hydraulics do not read, so computing it before them gives the single run's
-    numbers (one difference: a member the hydraulics stop at step i has logged and cut step i
-    too; its record ends before it). Arguments as :func:`run_steps` (every member has a load),
-    plus the dig tables (``plant.batch.DigMembers``)."""
-    n = status.shape[0]
-    running = 0
-    for i in range(i0, i1):
-        t = i * dt
-        for s in range(n):
-            if status[s] == 0:
-                _mj_step1(mptr[s], dptr[s])
-        _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, True)
-        fext_i = tables[i]
-        _dig_loads(i, steps, False, dt, status, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext_i)
-        if has_commands:
-            for s in range(n):
-                if open_loop[s] and status[s] == 0:
-                    for k in range(3):
-                        cmd[s, k] = commands_t[i, s, k]
-        control = any_closed and i % ratio == 0
-        sample_row = 0
-        if noisy and control:
-            sample_row = i // ratio - row_base
-        row_i = i
-        if compact:
-            row_i = 0
-        kn.batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
-                      active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
-                      nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, True,
-                      tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
-        _dig_apply(status, dad, dsz, fext_i, com, xfrc)
-        running = 0
-        for s in range(n):
-            st = status[s]
-            if st == FINISHED:
-                continue
-            if st != 0:
-                if fail_step[s] < 0:
-                    fail_step[s] = i
-                    rows[s] = i
-                    active[s] = False
-                continue
-            if i == steps[s]:
-                status[s] = FINISHED
-                rows[s] = i + 1
-                active[s] = False
-                continue
-            c = _f64(ad[s, AD_CTRL])
-            for k in range(3):
-                c[k] = forces[s, k]
-            x = _f64(ad[s, AD_XFRC])
-            for k in range(6):
-                x[k] = xfrc[s, k]
-            _mj_step2(mptr[s], dptr[s])
-            if _unstable(ad, s):
-                status[s] = kn.UNSTABLE
-                fail_step[s] = i
-                rows[s] = i + 1
-                active[s] = False
-                continue
-            running += 1
-        if running == 0:
-            return 0
-    return running
-
-
-# -- stopping at control instants (issue 19: a user's controller or agent between the segments) --
 @numba.njit(**kn._JIT)
 def _sample(i, qpos, qvel, state, hist, sens, noisy, noise_tab, noise_cur, noise1, sensed, status, active):
     """The sensors' sample of step ``i`` for the members with ``active`` set (each its own next
@@ -461,7 +397,7 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
     ``end_step[s]`` (FINISHED, its rows ``end_step + 1``); one stopped by the kernels or by
     MuJoCo gets ``fail_step`` (its own step) as in :func:`run_steps`. With ``dig``, the dig
     members (``dsz[s, DS_ON]``; the tables of ``plant.batch.DigMembers``) get their soil force
-    as in :func:`run_dig_steps` (the same :func:`_dig_loads` before the step's command and
+    as in :func:`run_steps` (the same :func:`_dig_loads` before the step's command and
     hydraulics, :func:`_dig_apply` after the tip load), the others their tabulated load.
     Returns the number of members still running."""
     n = status.shape[0]
