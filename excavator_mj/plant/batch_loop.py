@@ -130,6 +130,21 @@ def _unstable(ad, s):
 
 
 @numba.njit(**kn._JIT)
+def _finish_step(s, mptr, dptr, ad, forces, xfrc, any_load):
+    """Member s's cylinder forces into its ctrl (and, with ``any_load``, its tip wrench into
+    xfrc_applied), then ``mj_step2``; true when MuJoCo's state went bad (:func:`_unstable`)."""
+    c = _f64(ad[s, AD_CTRL])
+    for k in range(3):
+        c[k] = forces[s, k]
+    if any_load:
+        x = _f64(ad[s, AD_XFRC])
+        for k in range(6):
+            x[k] = xfrc[s, k]
+    _mj_step2(mptr[s], dptr[s])
+    return _unstable(ad, s)
+
+
+@numba.njit(**kn._JIT)
 def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_t, has_commands,
               ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
               active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu,
@@ -201,15 +216,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
                 rows[s] = i + 1
                 active[s] = False
                 continue
-            c = _f64(ad[s, AD_CTRL])
-            for k in range(3):
-                c[k] = forces[s, k]
-            if any_load:
-                x = _f64(ad[s, AD_XFRC])
-                for k in range(6):
-                    x[k] = xfrc[s, k]
-            _mj_step2(mptr[s], dptr[s])
-            if _unstable(ad, s):
+            if _finish_step(s, mptr, dptr, ad, forces, xfrc, any_load):
                 status[s] = kn.UNSTABLE
                 fail_step[s] = i
                 rows[s] = i + 1
@@ -468,15 +475,7 @@ def run_segment(g0, nsteps, dt, end_step, local, mptr, dptr, ad, fail_step, rows
                 rows[s] = li + 1
                 continue
             rows[s] = li + 1
-            c = _f64(ad[s, AD_CTRL])
-            for k in range(3):
-                c[k] = forces[s, k]
-            if any_load:
-                x = _f64(ad[s, AD_XFRC])
-                for k in range(6):
-                    x[k] = xfrc[s, k]
-            _mj_step2(mptr[s], dptr[s])
-            if _unstable(ad, s):
+            if _finish_step(s, mptr, dptr, ad, forces, xfrc, any_load):
                 status[s] = kn.UNSTABLE
                 fail_step[s] = li
                 continue
