@@ -41,7 +41,10 @@ rest of a batch plant-step (``..._batch_us_per_step`` less the two) is the contr
 friction, record row and the loop's gather and scatter.
 
 Ratios to the limit (``..._limit_ratio`` = rate / ``bare_limit_per_s``):
-``single_closed_loop_limit_ratio``, ``batch_limit_ratio`` (N = 256), ``machine_limit_ratio``
+``single_closed_loop_limit_ratio`` (``Simulator.run``'s Python loop: a user's callable controller or
+load), ``single_compiled_limit_ratio`` (the single run as ``run_task`` and ``simulate`` take it for our
+controllers and tabulated loads: the compiled loop with one member, ``batch_closed_loop_1_per_s``),
+``batch_limit_ratio`` (N = 256), ``machine_limit_ratio``
 and ``machine20t_limit_ratio`` (the machines' batches). Cost ratios of a plant-step in the
 batch under P + FF: ``machine_over_paper_batch_cost``, ``machine20t_over_paper_batch_cost``.
 Kept from before: ``single_closed_loop_ratio`` (single run / bare Python ``mj_step``),
@@ -454,6 +457,8 @@ def main():
 
     lim = out["bare_limit_per_s"]
     out["single_closed_loop_limit_ratio"] = round(out["single_closed_loop_per_s"] / lim, 3)
+    if "batch_closed_loop_1_per_s" in out:  # the single run as run_task takes it for our controllers (issue 21 item 2)
+        out["single_compiled_limit_ratio"] = round(out["batch_closed_loop_1_per_s"] / lim, 3)
     out["batch_limit_ratio"] = round(out[f"batch_closed_loop_{nbig}_per_s"] / lim, 3)
     out["machine_limit_ratio"] = round(out["machine_batch_per_s"] / lim, 3)
     out["machine20t_limit_ratio"] = round(out["machine20t_batch_per_s"] / lim, 3)
