@@ -573,3 +573,37 @@ def test_params_to_dict_is_dataclasses_asdict(preset):
     assert got == want
     assert [list(v) for v in got.values()] == [list(v) for v in want.values()]
     assert all(type(got[s][k]) is type(want[s][k]) for s in want for k in want[s])
+
+
+def test_a_state_dependent_load_gets_the_tips_world_velocity_with_the_base_rocking():
+    """The tip velocity handed to a state-dependent tip load (the soil's) is the tip's world velocity
+    (``mujoco.mj_objectVelocity``), the rocking base's pitch and heave included (kernel.tip_velocity +
+    kernel.add_base_velocity); without the base's share it was off by up to 0.36 m/s on the machine's
+    dig cycle (base pitch rate up to 0.048 rad/s, 7 m lever)."""
+    import mujoco
+
+    from excavator_mj.paths import scenarios_dir
+    from excavator_mj.task.runner import run_task
+    from excavator_mj.task.scenario import load_scenario
+
+    scn = load_scenario(scenarios_dir() / "dig_machine.toml",
+                        {"soil.preset": "clay", "trajectory.durations": [0.4, 0.9, 0.6, 0.05, 0.05]}, params="machine")
+    log = []
+
+    def wrap(sim, load):
+        m, d = sim.model, sim.data
+        v6 = np.zeros(6)
+
+        def f(t, tip, vel):
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, sim.info.tip_site, v6, 0)
+            log.append((vel[0], vel[1], v6[3], v6[5], d.qvel[sim.info.base_dof[1]]))
+            return load(t, tip, vel)
+
+        return f
+
+    r = run_task(scn, kind="p+ff+hinf-dob", design="machine.toml", wrap_load=wrap)
+    a = np.array(log)
+    assert r.error is None and len(a) > 3000
+    assert np.abs(a[:, 4]).max() > 1e-3  # the base does rock
+    err = np.hypot(a[:, 0] - a[:, 2], a[:, 1] - a[:, 3]).max()
+    assert err <= 1e-9 * max(np.hypot(a[:, 2], a[:, 3]).max(), 1e-3), err

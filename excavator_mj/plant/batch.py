@@ -564,10 +564,18 @@ class DigMembers:
         a[bl.DA_BIQUAT] = _address(biq, (bm.shape[0], 4))
         a[bl.DA_ANCHOR] = _address(anchors, (3, 3))
         a[bl.DA_ANGLES] = _address(ld.angles)
+        info = sim.info
+        nb = len(info.base_id)
+        if nb:  # the rocking base's joints in this member's MjData (kernel.add_base_velocity)
+            b0, bv0 = info.base_id[0], info.base_dof[0]
+            a[bl.DA_BANCHOR] = _address(data.xanchor[b0:b0 + nb], (nb, 3))
+            a[bl.DA_BAXIS] = _address(data.xaxis[b0:b0 + nb], (nb, 3))
+            a[bl.DA_BQVEL] = _address(data.qvel[bv0:bv0 + nb], (nb,))
         z = self.dsz[k]
         z[bl.DS_ON] = 1
         z[bl.DS_NODES] = dig.terrain.h.shape[0]
         z[bl.DS_NA], z[bl.DS_ND], z[bl.DS_NS] = tab.shape[:3]
+        z[bl.DS_NBASE], z[bl.DS_BSLIDE] = nb, info.base_slide_mask
         if tab.shape[3] != 2 or grid.shape != (9,):
             raise ValueError("dig member: the soil table must be (na, nd, ns, 2) on a 9-entry grid")
         z[bl.DS_LOGROWS] = ld._log.shape[0]

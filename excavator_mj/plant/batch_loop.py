@@ -234,14 +234,14 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
 # read and written in place through their addresses (``plant.batch.DigMembers``), one table row
 # per member: no Python and no allocation per step.
 (DA_STATE, DA_H, DA_TAB, DA_EXT, DA_GRID, DA_TOOL, DA_LOG, DA_EXTRA, DA_POINT, DA_EMPTY, DA_FILLCOM, DA_APPLIED,
- DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES) = range(18)
-NDIGADDR = 18
+ DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES, DA_BANCHOR, DA_BAXIS, DA_BQVEL) = range(21)
+NDIGADDR = 21  # + the rocking base's joint anchors, axes and rates in its MjData (DS_NBASE of them)
 # integer sizes: dig member?, terrain nodes, the soil table's (alpha, depth, slope) nodes, log rows,
 # extra-load rows, bodies of the model, the bucket body, whether the soil sees the actual bucket
 # angle (else the angle table, DA_ANGLES, of DS_ANGLES rows), the state / grid / tool / empty sizes
 (DS_ON, DS_NODES, DS_NA, DS_ND, DS_NS, DS_LOGROWS, DS_EXTRAROWS, DS_NBODY, DS_BODY, DS_ACTUAL, DS_ANGLES,
- DS_STATE, DS_GRID, DS_TOOL, DS_EMPTY) = range(15)
-NDIGSIZE = 15
+ DS_STATE, DS_GRID, DS_TOOL, DS_EMPTY, DS_NBASE, DS_BSLIDE) = range(17)
+NDIGSIZE = 17  # + the base's joint count and slide mask (kernel.add_base_velocity)
 # float parameters: Digging's (x0, dx, width, bank capacity, spill length, v0, slope length), the
 # extra load's period, s_max, the soil's density, the fill box's aspect, the angle table's period
 (DP_X0, DP_DX, DP_WIDTH, DP_CAP, DP_SPILL, DP_V0, DP_SLOPELEN, DP_EXTRAPER, DP_SMAX, DP_DENSITY, DP_ASPECT,
@@ -260,6 +260,11 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
         for c in range(3):
             anchors[s, k, c] = an[k, c]
     kn.tip_velocity(tip[s:s + 1], anchors[s:s + 1], qvel[s:s + 1], tipvel[s:s + 1])
+    nb = dsz[s, DS_NBASE]
+    if nb > 0:  # the rocking base's share: the tip's world velocity (Simulator.run's)
+        kn.add_base_velocity(tip[s:s + 1], numba.carray(_f64(dad[s, DA_BANCHOR]), (1, nb, 3)),
+                             numba.carray(_f64(dad[s, DA_BAXIS]), (1, nb, 3)),
+                             numba.carray(_f64(dad[s, DA_BQVEL]), (1, nb)), dsz[s, DS_BSLIDE], tipvel[s:s + 1])
     state = numba.carray(_f64(dad[s, DA_STATE]), (dsz[s, DS_STATE],))
     h = numba.carray(_f64(dad[s, DA_H]), (dsz[s, DS_NODES],))
     na, nd, ns = dsz[s, DS_NA], dsz[s, DS_ND], dsz[s, DS_NS]

@@ -801,6 +801,32 @@ def tip_velocity(tip, anchors, qvel, out):
 
 
 @numba.njit(**_JIT)
+def add_base_velocity(tip, anchors, axes, qd, slide_mask, out):
+    """Add the rocking base's share to the planar tip velocity ``out`` (N, 2) [m/s] that
+    :func:`tip_velocity` summed over the arm's three hinges: base joint k (world axis
+    ``axes[:, k]``, anchor ``anchors[:, k]``, rate ``qd[:, k]``) moves the tip at
+    qd_k a_k × (tip − anchor_k) as a hinge, at qd_k a_k as a slide (bit k of ``slide_mask``).
+    The sum is the tip's world velocity (``mujoco.mj_objectVelocity``'s, tests/test_machine.py)."""
+    n = tip.shape[0]
+    for s in range(n):
+        for k in range(qd.shape[1]):
+            w = qd[s, k]
+            ax = axes[s, k, 0]
+            ay = axes[s, k, 1]
+            az = axes[s, k, 2]
+            if (slide_mask >> k) & 1:
+                out[s, 0] += w * ax
+                out[s, 1] += w * az
+            else:
+                rx = tip[s, 0] - anchors[s, k, 0]
+                ry = tip[s, 1] - anchors[s, k, 1]
+                rz = tip[s, 2] - anchors[s, k, 2]
+                out[s, 0] += w * (ay * rz - az * ry)
+                out[s, 1] += w * (ax * ry - ay * rx)
+    return 0
+
+
+@numba.njit(**_JIT)
 def apply_tip_force(fext, tip, com, xfrc):
     """The tip force (N, 2) as a wrench on the bucket body at its centre of mass (xfrc_applied)."""
     n = fext.shape[0]

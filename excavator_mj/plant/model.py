@@ -50,6 +50,8 @@ class ModelInfo:
     home_q: np.ndarray  # (3,) rad
     joint_id: tuple[int, int, int] = (0, 1, 2)
     base_dof: tuple[int, ...] = ()  # the rocking base's dofs (none: welded to the world)
+    base_id: tuple[int, ...] = ()  # their joints' ids (consecutive, as their dofs)
+    base_slide_mask: int = 0  # bit k set: base joint k is a slide (heave), else a hinge (pitch)
     linkage: Linkage | None = None  # the bucket four-bar (none: the cylinder drives the bucket)
 
 
@@ -238,8 +240,15 @@ def load_model(params: Params | None = None, path: str | Path | None = None) -> 
         home_q=np.array(m.key_qpos[key][[int(m.joint(n).qposadr[0]) for n in JOINTS]]),
         joint_id=tuple(m.joint(n).id for n in JOINTS),
         base_dof=tuple(int(m.joint(n).dofadr[0]) for n in BASE_JOINTS if _has_joint(m, n)),
+        base_id=tuple(int(m.joint(n).id) for n in BASE_JOINTS if _has_joint(m, n)),
+        base_slide_mask=sum(1 << k for k, n in enumerate([n for n in BASE_JOINTS if _has_joint(m, n)])
+                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_SLIDE),
         linkage=Linkage.find(m),
     )
+    if info.base_id and (list(info.base_id) != list(range(info.base_id[0], info.base_id[0] + len(info.base_id)))
+                         or list(info.base_dof) != list(range(info.base_dof[0], info.base_dof[0] + len(info.base_dof)))):
+        raise ValueError(f"model: the base joints {list(BASE_JOINTS)} must be consecutive joints and dofs "
+                         "(the tip velocity reads them as one block)")
     check_geometry(m, params, info)
     return m, info
 

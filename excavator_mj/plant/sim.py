@@ -341,6 +341,10 @@ class Simulator:
         tip2 = d.site_xpos[info.tip_site][None]
         len2, vel2 = d.ten_length[None], d.ten_velocity[None]
         anchors2 = d.xanchor[info.joint_id[0]:info.joint_id[0] + 3][None]
+        nbase = len(info.base_id)  # the rocking base's joints add their share to the tip velocity
+        b0, bv0 = (info.base_id[0], info.base_dof[0]) if nbase else (0, 0)
+        banchors2, baxes2 = d.xanchor[b0:b0 + nbase][None], d.xaxis[b0:b0 + nbase][None]
+        bqd2, bmask = d.qvel[bv0:bv0 + nbase][None], info.base_slide_mask
         com2 = d.xipos[info.bucket_body][None]
         xfrc2 = d.xfrc_applied[info.bucket_body][None]
         ctrl2 = d.ctrl[None]
@@ -357,7 +361,7 @@ class Simulator:
         rec = np.empty((1, n + 1, kn.WIDTH))  # preallocated: WIDTH * 8 bytes per step
         hydraulics_step, record_rows = kn.hydraulics_step, kn.record_rows
         friction = kn.seal_friction_step if kn.stribeck(self.params) else None
-        tip_velocity, apply_tip_force = kn.tip_velocity, kn.apply_tip_force
+        tip_velocity, apply_tip_force, add_base_velocity = kn.tip_velocity, kn.apply_tip_force, kn.add_base_velocity
         # a state-dependent load may say where its force acts (a (1, 3) array it updates at each
         # call, e.g. the dig load's blade centre of pressure; docs/soil.md); else at the tip
         at = getattr(f_ext, "application_point", None) if table is None else None
@@ -401,6 +405,8 @@ class Simulator:
                     apply_tip_force(fext, tip2, com2, xfrc2)
                 elif f_ext is not None:
                     tip_velocity(tip2, anchors2, qvel2, tipvel)
+                    if nbase:
+                        add_base_velocity(tip2, banchors2, baxes2, bqd2, bmask, tipvel)
                     tip = tip2[0]
                     fext[0] = _call("f_ext", f_ext, 2, t, (tip[0], tip[2]), (tipvel[0, 0], tipvel[0, 1]))
                     apply_tip_force(fext, at, com2, xfrc2)
