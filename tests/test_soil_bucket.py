@@ -199,3 +199,25 @@ def test_the_actual_bucket_angle_reaches_the_soil_model_and_the_force_acts_at_th
     assert np.abs(M[big, 0] - M[big, 2]).max() > 100.0  # N m: not the tip's moment
     s = log["s_app"][:n][inside]
     assert np.all(s > 0) and np.all(s < log["depth"][:n][inside] / math.sin(10 * DEG) + 1e-12)
+
+
+def test_the_20t_machine_in_stiff_clay_meets_at_least_half_its_digging_force():
+    """Issue 20 item 3's target: on the 20 t machine (its own design, scenarios/dig_machine.toml's
+    0.35 m cut) in stiff clay (cohesion 72 kPa, the middle of the stiff class's unconfined strength
+    1-2 tsf = 96-192 kPa halved, US Army TM 5-818-1 table 2-2; adhesion c/2 as the clay preset's rule;
+    the lean clay's friction angles) the soil force reaches at least half the machine's ISO bucket
+    digging force (`excavator-mj spec`: 138.9 kN). Measured: 101 kN under P + FF (0.73), 124-125 kN
+    under the DOBs (0.89-0.90), the machine near its limit (cavitation 50-65 % of the run)."""
+    from excavator_mj.paths import scenarios_dir
+    from excavator_mj.plant.params import load_params
+    from excavator_mj.plant.sim import Simulator
+    from excavator_mj.plant.spec import digging_forces
+    from excavator_mj.studies.batch_runner import run_tasks
+    from excavator_mj.task.scenario import load_scenario
+
+    force = digging_forces(Simulator(load_params("machine")))["bucket_digging_force_n"]
+    scn = load_scenario(scenarios_dir() / "dig_machine.toml",
+                        {"soil.preset": "clay", "soil.cohesion": 72e3, "soil.adhesion": 36e3}, params="machine")
+    (run,) = run_tasks([(scn, "p+ff", "machine.toml")])
+    assert run.error is None and run.metrics["max_depth_m"] > 0.25
+    assert run.metrics["soil_force_max_n"] >= 0.5 * force, (run.metrics["soil_force_max_n"], force)
