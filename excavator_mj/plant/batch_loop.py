@@ -339,49 +339,13 @@ def _residual_control(tl, z, iq, sensed, ref_tab, ref_of, ref_period, ref_last, 
     """Our stacked controllers (``kernel.linear_step``'s arithmetic, each member at its own time
     ``tl[s]``) with a residual ``resid`` (N, 3) added to their saturated command v: the valve gets
     sat(v + resid) (through the same compensation), and the observers see that command, the one
-    applied, so they do not take the residual for a disturbance. With ``resid`` zero the numbers
-    are linear_step's bit for bit (sat(v + 0) = v)."""
-    n = z.shape[0]
-    nin = H.shape[2]
-    for s in range(n):
+    applied, so they do not take the residual for a disturbance (``kernel.linear_member``)."""
+    for s in range(z.shape[0]):
         if status[s] != 0:
             continue
-        t = tl[s]
-        for c in range(3):
-            z[s, iq + c] = sensed[s, c]
-        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
-        if t > ref_end[s]:
-            k = hold_row[s]
-        for c in range(9):
-            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
-        for r in range(6):
-            acc = 0.0
-            for j in range(nin):
-                acc += H[s, r, j] * z[s, j]
-            out[s, r] = acc
-        for r in range(3):
-            v = out[s, r]
-            v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
-            v = v + resid[s, r]
-            v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
-            w = v
-            if comp[s, r, kn.LINK0] > 0.0:
-                sc = kn.link_scale(z[s, nx + r], comp[s, r])
-                w = v * sc
-                w = 1.0 if w > 1.0 else (-1.0 if w < -1.0 else w)
-                v = w / sc
-            z[s, iu + r] = v
-            cmd[s, r] = kn.valve_inverse(w, comp[s, r]) if comp[s, r, 0] > 0.0 else w
-            ref[s, r] = z[s, iq + 3 + r]
-            dhat[s, r] = out[s, 3 + r]
-        if nx:
-            for r in range(nx):
-                acc = 0.0
-                for j in range(nin + 3):
-                    acc += G[s, r, j] * z[s, j]
-                xnext[s, r] = acc
-            for r in range(nx):
-                z[s, r] = xnext[s, r]
+        kn.controller_input(s, z, iq, tl[s], sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
+        kn.linear_member(s, z, H, G, out, xnext, nx, iu, comp, resid, True)
+        kn.controller_output(s, out, z, iq, cmd, ref, dhat)
     return 0
 
 

@@ -1038,35 +1038,46 @@ def linear_step(z, H, G, out, xnext, nx, iu, active, comp):
     compensated valve's linear model. A joint with a link-gain schedule (``comp[.., LINK0]`` > 0)
     sends the valve sat(s(θ) u) (s = :func:`link_scale` at the measured angle θ) and its DOB sees
     sat(s u) / s, the command in the model's units the valve carries out (anti-windup)."""
-    n = z.shape[0]
+    for s in range(z.shape[0]):
+        if active[s]:
+            linear_member(s, z, H, G, out, xnext, nx, iu, comp, out, False)
+    return 0
+
+
+@numba.njit(**_JIT)
+def linear_member(s, z, H, G, out, xnext, nx, iu, comp, resid, use_resid):
+    """Controller s's update of :func:`linear_step`. With ``use_resid`` a residual ``resid[s]``
+    (3,) is added to its saturated command v: the valve gets sat(v + resid) through the same
+    compensation and the observer's u is that command, the one applied (the batch session's
+    residual mode, ``batch_loop._residual_control``)."""
     nin = H.shape[2]
-    for s in range(n):
-        if not active[s]:
-            continue
-        for r in range(6):
-            acc = 0.0
-            for j in range(nin):
-                acc += H[s, r, j] * z[s, j]
-            out[s, r] = acc
-        for r in range(3):
-            v = out[s, r]
+    for r in range(6):
+        acc = 0.0
+        for j in range(nin):
+            acc += H[s, r, j] * z[s, j]
+        out[s, r] = acc
+    for r in range(3):
+        v = out[s, r]
+        v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+        if use_resid:
+            v = v + resid[s, r]
             v = 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
-            w = v  # what the valve carries out, before the inverse of its curve
-            if comp[s, r, LINK0] > 0.0:
-                sc = link_scale(z[s, nx + r], comp[s, r])
-                w = v * sc
-                w = 1.0 if w > 1.0 else (-1.0 if w < -1.0 else w)
-                v = w / sc
-            z[s, iu + r] = v  # the DOB's u (the column is unused without observer states)
-            out[s, r] = valve_inverse(w, comp[s, r]) if comp[s, r, 0] > 0.0 else w
-        if nx:
-            for r in range(nx):
-                acc = 0.0
-                for j in range(nin + 3):
-                    acc += G[s, r, j] * z[s, j]
-                xnext[s, r] = acc
-            for r in range(nx):
-                z[s, r] = xnext[s, r]
+        w = v  # what the valve carries out, before the inverse of its curve
+        if comp[s, r, LINK0] > 0.0:
+            sc = link_scale(z[s, nx + r], comp[s, r])
+            w = v * sc
+            w = 1.0 if w > 1.0 else (-1.0 if w < -1.0 else w)
+            v = w / sc
+        z[s, iu + r] = v  # the DOB's u (the column is unused without observer states)
+        out[s, r] = valve_inverse(w, comp[s, r]) if comp[s, r, 0] > 0.0 else w
+    if nx:
+        for r in range(nx):
+            acc = 0.0
+            for j in range(nin + 3):
+                acc += G[s, r, j] * z[s, j]
+            xnext[s, r] = acc
+        for r in range(nx):
+            z[s, r] = xnext[s, r]
     return 0
 
 
@@ -1219,13 +1230,20 @@ def controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, r
     tabulated reference (``ref_tab[ref_of[s]]``, every ``ref_period[s]`` s, held after
     ``ref_end[s]`` at ``hold_row[s]``)."""
     for s in range(z.shape[0]):
-        for c in range(3):
-            z[s, iq + c] = sensed[s, c]
-        k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
-        if t > ref_end[s]:
-            k = hold_row[s]
-        for c in range(9):
-            z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
+        controller_input(s, z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row)
+    return 0
+
+
+@numba.njit(**_JIT)
+def controller_input(s, z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row):
+    """Simulation s's row of :func:`controller_inputs` at its time ``t`` [s]."""
+    for c in range(3):
+        z[s, iq + c] = sensed[s, c]
+    k = min(np.int64(np.rint(t / ref_period[s])), ref_last[s])
+    if t > ref_end[s]:
+        k = hold_row[s]
+    for c in range(9):
+        z[s, iq + 3 + c] = ref_tab[ref_of[s], k, c]
     return 0
 
 
@@ -1233,12 +1251,18 @@ def controller_inputs(z, iq, t, sensed, ref_tab, ref_of, ref_period, ref_last, r
 def controller_outputs(active, out, z, iq, cmd, ref, dhat):
     """The valve commands, reference angles and load estimates of the stepped controllers."""
     for s in range(out.shape[0]):
-        if not active[s]:
-            continue
-        for c in range(3):
-            cmd[s, c] = out[s, c]
-            ref[s, c] = z[s, iq + 3 + c]
-            dhat[s, c] = out[s, 3 + c]
+        if active[s]:
+            controller_output(s, out, z, iq, cmd, ref, dhat)
+    return 0
+
+
+@numba.njit(**_JIT)
+def controller_output(s, out, z, iq, cmd, ref, dhat):
+    """Simulation s's valve commands, reference angles and load estimates (:func:`controller_outputs`)."""
+    for c in range(3):
+        cmd[s, c] = out[s, c]
+        ref[s, c] = z[s, iq + 3 + c]
+        dhat[s, c] = out[s, 3 + c]
     return 0
 
 
