@@ -298,10 +298,7 @@ class BatchSimulator:
                         load.bind_model(models[k])
                     tables[k, 0] = _dig_probe(sims[k], q0[k], load)
                 elif load is not None:
-                    tab = np.asarray(load.tabulate(np.arange(steps[k] + 1) * dt), dtype=float)
-                    if tab.shape != (steps[k] + 1, 2) or not np.all(np.isfinite(tab)):
-                        raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
-                    tables[k, : steps[k] + 1] = tab
+                    tables[k, : steps[k] + 1] = _tabulated(load, int(steps[k]), dt)
                     has_load[k] = True
             state = np.zeros((n, max(kn.state_rows(p, dt) for p in params), 3))  # + pilot-delay rings
             cyl = np.zeros((n, 3, kn.NCYL))
@@ -311,15 +308,8 @@ class BatchSimulator:
             for k, (sim, p) in enumerate(zip(sims, params)):
                 sim.check_pose(q0[k])
                 check_pilot_delay(p, float(durations[k]))
-                hold, preload[k] = sim.start_loads(q0[k], tables[k, 0] if has_load[k] else (0.0, 0.0))
-                sim.set_state(q0[k])
-                full_q0[k] = sim.data.qpos.copy()  # the linkage closed, the base at rest
-                h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
-                hyd = HydraulicCylinders(p, dt, sim.valve_sign)
-                try:
-                    hyd.reset(h0, hold.tolist())
-                except ValueError as exc:
-                    raise UserError(f"simulation {ids[k]}: initial pose: the cylinders cannot hold it ({exc})") from None
+                preload[k], full_q0[k], hyd = _start_plant(sim, p, dt, q0[k], tables[k, 0] if has_load[k] else (0.0, 0.0),
+                                                           ids[k])
                 state[k, : hyd.state.shape[1]], cyl[k], simc[k] = hyd.state[0], hyd.cyl[0], hyd.simc[0]
             status = np.zeros(n, dtype=np.int64)
             errors: list[str | None] = [None] * n
@@ -493,6 +483,30 @@ def _address(a, shape=None) -> int:
         raise ValueError(f"dig member: expected a C-contiguous float64 array{'' if shape is None else f' {shape}'}, "
                          f"got {getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
     return a.ctypes.data
+
+
+def _tabulated(load, steps: int, dt: float) -> np.ndarray:
+    """A load that depends on time only, tabulated at steps 0 .. ``steps`` of ``dt`` [s]: (steps + 1, 2) [N]."""
+    tab = np.asarray(load.tabulate(np.arange(steps + 1) * dt), dtype=float)
+    if tab.shape != (steps + 1, 2) or not np.all(np.isfinite(tab)):
+        raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
+    return tab
+
+
+def _start_plant(sim, params, dt: float, q0, f0, name):
+    """A member's start at pose ``q0`` [rad] under the tip load ``f0`` [N] (Simulator.run's):
+    (the preload on its joints, its full qpos with the linkage closed and the base at rest, its
+    ``HydraulicCylinders`` holding the pose). A pose the cylinders cannot hold is a ``UserError``."""
+    hold, preload = sim.start_loads(q0, f0)
+    sim.set_state(q0)
+    full_q0 = sim.data.qpos.copy()
+    h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
+    hyd = HydraulicCylinders(params, dt, sim.valve_sign)
+    try:
+        hyd.reset(h0, hold.tolist())
+    except ValueError as exc:
+        raise UserError(f"simulation {name}: initial pose: the cylinders cannot hold it ({exc})") from None
+    return preload, full_q0, hyd
 
 
 class _NoDig:
@@ -893,20 +907,10 @@ class BatchSession:
             self.tables[k, 0] = _dig_probe(sim, q0, load)
             self.any_load = self.has_dig = True
         elif load is not None:
-            tab = np.asarray(load.tabulate(np.arange(steps + 1) * dt), dtype=float)
-            if tab.shape != (steps + 1, 2) or not np.all(np.isfinite(tab)):
-                raise UserError("loads: tabulate must return finite (steps, 2) forces [N]")
-            self.tables[k, : steps + 1] = tab
+            self.tables[k, : steps + 1] = _tabulated(load, steps, dt)
             self.any_load = True
-        hold, preload = sim.start_loads(q0, self.tables[k, 0] if load is not None else (0.0, 0.0))
-        sim.set_state(q0)
-        full_q0 = sim.data.qpos.copy()
-        h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
-        hyd = HydraulicCylinders(p, dt, sim.valve_sign)
-        try:
-            hyd.reset(h0, hold.tolist())
-        except ValueError as exc:
-            raise UserError(f"simulation {self.ids[k]}: initial pose: the cylinders cannot hold it ({exc})") from None
+        preload, full_q0, hyd = _start_plant(sim, p, dt, q0, self.tables[k, 0] if load is not None else (0.0, 0.0),
+                                             self.ids[k])
         self.state[k] = 0.0
         self.state[k, : hyd.state.shape[1]] = hyd.state[0]
         self.cyl[k], self.simc[k] = hyd.cyl[0], hyd.simc[0]
