@@ -476,23 +476,35 @@ def _axis(v, v0, dv, n):
 
 
 @numba.njit(cache=True)
-def _lookup(tab, grid, alpha, depth, slope):
-    """Trilinear interpolation of tab[(na, nd, ns, 2)] at (alpha, depth, slope), each clamped
-    to the grid ``grid = (a0, da, na, d0, dd, nd, s0, ds, ns)``."""
+def _cell(grid, alpha, depth, slope):
+    """The grid cell and fractions of (alpha, depth, slope), each clamped to the grid
+    ``grid = (a0, da, na, d0, dd, nd, s0, ds, ns)``: (ia, ta, id, td, js, ts)."""
     ia, ta = _axis(alpha, grid[0], grid[1], int(grid[2]))
     idx, td = _axis(depth, grid[3], grid[4], int(grid[5]))
     js, ts = _axis(slope, grid[6], grid[7], int(grid[8]))
-    h = 0.0
-    v = 0.0
+    return ia, ta, idx, td, js, ts
+
+
+@numba.njit(cache=True)
+def _channel(tab, c, ia, ta, idx, td, js, ts):
+    """Trilinear interpolation of channel ``c`` of tab[(na, nd, ns, channels)] in the cell of :func:`_cell`."""
+    r = 0.0
     for a in range(2):
         wa = ta if a else 1.0 - ta
         for d in range(2):
             wd = td if d else 1.0 - td
             for k in range(2):
                 w = wa * wd * (ts if k else 1.0 - ts)
-                h += w * tab[ia + a, idx + d, js + k, 0]
-                v += w * tab[ia + a, idx + d, js + k, 1]
-    return h, v
+                r += w * tab[ia + a, idx + d, js + k, c]
+    return r
+
+
+@numba.njit(cache=True)
+def _lookup(tab, grid, alpha, depth, slope):
+    """Trilinear interpolation of tab[(na, nd, ns, 2)] at (alpha, depth, slope), each clamped
+    to the grid ``grid = (a0, da, na, d0, dd, nd, s0, ds, ns)``."""
+    ia, ta, idx, td, js, ts = _cell(grid, alpha, depth, slope)
+    return _channel(tab, 0, ia, ta, idx, td, js, ts), _channel(tab, 1, ia, ta, idx, td, js, ts)
 
 
 @numba.njit(cache=True)
@@ -525,22 +537,9 @@ def tool_force(tab, grid, width, v0, depth, vx, bucket_angle, slope):
 @numba.njit(cache=True)
 def _lookup3(ext, grid, alpha, depth, slope):
     """Trilinear interpolation of ext[(na, nd, ns, 3)] (``_lookup``'s grid)."""
-    ia, ta = _axis(alpha, grid[0], grid[1], int(grid[2]))
-    idx, td = _axis(depth, grid[3], grid[4], int(grid[5]))
-    js, ts = _axis(slope, grid[6], grid[7], int(grid[8]))
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
-    for a in range(2):
-        wa = ta if a else 1.0 - ta
-        for d in range(2):
-            wd = td if d else 1.0 - td
-            for k in range(2):
-                w = wa * wd * (ts if k else 1.0 - ts)
-                r0 += w * ext[ia + a, idx + d, js + k, 0]
-                r1 += w * ext[ia + a, idx + d, js + k, 1]
-                r2 += w * ext[ia + a, idx + d, js + k, 2]
-    return r0, r1, r2
+    ia, ta, idx, td, js, ts = _cell(grid, alpha, depth, slope)
+    return (_channel(ext, 0, ia, ta, idx, td, js, ts), _channel(ext, 1, ia, ta, idx, td, js, ts),
+            _channel(ext, 2, ia, ta, idx, td, js, ts))
 
 
 # the bucket's parameters beyond the blade (``SoilModel.tool``, float64)
