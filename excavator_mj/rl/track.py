@@ -369,6 +369,15 @@ def _write_rrd(core: _Core, m: int, path, label: str):
                      scenario_text=repr(asdict(core.cfg)))
 
 
+def _renderer_of(env):
+    """An env's frame renderer, made at its first frame (single or vector env: ``render_mode``,
+    ``config``, ``_core``, ``_renderer``), or None when it does not render ``rgb_array``."""
+    if env.render_mode != "rgb_array":
+        return None
+    if env._renderer is None:
+        env._renderer = _Renderer(env._core.sim.model, env.config.render_width, env.config.render_height)
+    return env._renderer
+
 class TrackEnv(gym.Env):
     """One plant on the paper's task (module docstring; ``TrackConfig`` for the settings)."""
 
@@ -418,11 +427,8 @@ class TrackEnv(gym.Env):
         return out
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self._renderer is None:
-            self._renderer = _Renderer(self._core.sim.model, self.config.render_width, self.config.render_height)
-        return self._renderer.frame(self._core.data(0))
+        r = _renderer_of(self)
+        return None if r is None else r.frame(self._core.data(0))
 
     def episode_record(self):
         """The episode's run record so far (a copy; ``docs/record.md``)."""
@@ -505,11 +511,8 @@ class TrackVectorEnv(VectorEnv):
         return out
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self._renderer is None:
-            self._renderer = _Renderer(self._core.sim.model, self.config.render_width, self.config.render_height)
-        return tuple(self._renderer.frame(self._core.data(m)) for m in range(self.num_envs))
+        r = _renderer_of(self)
+        return None if r is None else tuple(r.frame(self._core.data(m)) for m in range(self.num_envs))
 
     def episode_record(self, i: int):
         """Env i's episode record so far (a copy; ``record=True``)."""
