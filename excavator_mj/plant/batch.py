@@ -433,7 +433,7 @@ class BatchSimulator:
                                 ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise,
                                 sensed, status, active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end,
                                 hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl,
-                                simc, forces, use_friction, any_load or dig is not None, tables, tip, com, xfrc,
+                                simc, forces, use_friction, any_load, tables, tip, com, xfrc,
                                 rec_view, damping, compact, rec, keep, rows, dig is not None, tabs.dad, tabs.dsz,
                                 tabs.dpar, tabs.dn, tabs.anchors, tabs.tipvel)
             if dig is not None:
