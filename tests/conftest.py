@@ -10,6 +10,13 @@ os.environ.setdefault("EXCAVATOR_MJ_NO_COMPILE_NOTE", "1")
 import signal  # noqa: E402
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# the property tests draw the same examples on every run (the project's rule: deterministic); a
+# random exploration is HYPOTHESIS_PROFILE=explore (a failure it finds becomes a fixed case)
+settings.register_profile("deterministic", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 
 @pytest.fixture

@@ -49,7 +49,9 @@ def test_known_discrete_arx_recovered_exactly(na, nb, nk, seed):
     m = arx.fit_arx(u, y, DT, na, nb, nk)
     assert np.max(np.abs(m.a - a), initial=0.0) < 1e-9
     assert np.max(np.abs(m.b - b)) < 1e-9
-    assert m.cond < 1e6
+    # the regressors' conditioning is the plant's, not the estimator's: 1.3e6 at na 6, nb 4, seed 802 (poles
+    # 0.03-0.23, recovered to 3e-11); the recovery above is the claim, this only that the number is sane
+    assert 1.0 <= m.cond < 1e9
     assert m.loss < 1e-20
 
 
