@@ -863,13 +863,9 @@ def supply_step(p_s, c_s, q_pump, p_crack, g_relief, c_leak, p_drain, p_floor,
             else:
                 lo = x
             dr = a + dq + c_leak + (g_relief if x > p_crack else 0.0)
-            xn = x - r / dr
-            if not (lo < xn < hi):
-                xn = 0.5 * (lo + hi)
-            if abs(xn - x) <= 1e-13 * (abs(x) + 1e5):
-                x = xn
+            x, done = _bracketed_step(x, x - r / dr, lo, hi)
+            if done:
                 break
-            x = xn
     return _end_of_step(x, p_crack, g_relief, c_leak, p_drain, k_in, p_in, c_in, dp_tr, compensated, check, dt, q_out)
 
 
@@ -943,13 +939,20 @@ def supply_step_soft(p_s, c_s, q_pump, p_crack, g_relief, c_leak, p_drain, p_flo
             if r_lo >= 0.0:
                 x = lo  # even at the floor the outflows exceed the pump: the node cavitates
                 break
-        if not (lo < xn < hi):
-            xn = 0.5 * (lo + hi)
-        if abs(xn - x) <= 1e-13 * (abs(x) + 1e5):
-            x = xn
+        x, done = _bracketed_step(x, xn, lo, hi)
+        if done:
             break
-        x = xn
     return _end_of_step(x, p_crack, g_relief, c_leak, p_drain, k_in, p_in, c_in, dp_tr, compensated, check, dt, q_out)
+
+
+@numba.njit(**_JIT)
+def _bracketed_step(x, xn, lo, hi):
+    """The supply solvers' safeguarded step from ``x`` to the Newton/secant iterate ``xn`` [Pa]:
+    bisection of the bracket (lo, hi) when ``xn`` leaves it; (the new iterate, whether it moved
+    by 1e-13 relative or less: converged)."""
+    if not (lo < xn < hi):
+        xn = 0.5 * (lo + hi)
+    return xn, abs(xn - x) <= 1e-13 * (abs(x) + 1e5)
 
 
 @numba.njit(**_JIT)
