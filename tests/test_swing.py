@@ -214,11 +214,11 @@ def test_the_swing_motor_needs_the_machines_pumps():
         load_params("machine", {**SWING, "supply.mode": "ideal"})
 
 
-def test_the_batch_engine_refuses_a_swing_plant():
+def test_the_batch_engine_keeps_swing_and_planar_plants_apart():
     from excavator_mj.plant.batch import BatchSimulator
 
-    with pytest.raises(UserError, match="^plant.model: the batch engine has no swing"):
-        BatchSimulator([load_params("machine", SWING)])
+    with pytest.raises(UserError, match="^plant.model: plants with the swing .* cannot share a batch"):
+        BatchSimulator([load_params("machine", SWING), load_params("machine")])
 
 
 # -- the swing's identification and its controller's DOB (identification/swing.py, synthesis/swing.py)

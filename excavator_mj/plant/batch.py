@@ -43,6 +43,8 @@ from .params import Params, check_pilot_delay, default_params
 from .record import COLUMNS, Record
 from .terrain import DigLoad
 from .sim import NOISE_CHUNK, NOISE_STREAM, Sensors, Simulator, check_step_count, run_meta
+from .swing import _LAYOUT as SWING_LAYOUT
+from .swing import NEUTRAL as SWING_NEUTRAL
 
 FINISHED = bl.FINISHED  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
@@ -77,10 +79,11 @@ class BatchSimulator:
             raise UserError("batch: needs at least one simulation")
         self.params = [p or default_params() for p in params]
         self.n = len(self.params)
-        for p in self.params:
-            if p.plant.model == "machine_swing":
-                raise UserError("plant.model: the batch engine has no swing; run 'machine_swing' plants one at a time "
-                                "(Simulator.run, excavator-mj simulate) or use 'machine'")
+        swing = {p.plant.model == "machine_swing" for p in self.params}
+        if len(swing) > 1:
+            raise UserError("plant.model: plants with the swing ('machine_swing') and without it cannot share a batch "
+                            "(their hydraulics have four and three rows); run them as two batches")
+        self.swing = swing.pop()  # every member has the swing joint and motor (the truck-loading cycle)
         self.nthread = int(nthread)
         # plants: a dict kept by the caller to share the compiled models (and their link-gain
         # tables) between batches, e.g. the chunks of one run_tasks call (their set-ups take
@@ -110,10 +113,16 @@ class BatchSimulator:
         self = cls.__new__(cls)
         self.params, self.n, self.nthread = [sim.params] * n, n, int(nthread)
         self.sims, self.dt = [sim] * n, sim.dt
+        self.swing = bool(sim.info.swing)
         return self
 
+    @property
+    def nf(self) -> int:
+        """The hydraulic rows of every member: boom, arm, bucket (and the swing motor on a swing batch)."""
+        return 4 if self.swing else 3
+
     def run(self, duration, *, q0=None, controllers=None, commands=None, loads=None,
-            meta=None, fields=None, abandon: threading.Event | None = None) -> list[BatchResult]:
+            meta=None, fields=None, abandon: threading.Event | None = None, swings=None) -> list[BatchResult]:
         """Simulate every plant from rest at its ``q0`` for its ``duration`` [s].
 
         ``duration``: a number or one per simulation. ``q0``: (N, 3) start angles [rad]
@@ -127,7 +136,10 @@ class BatchSimulator:
         list (the task metrics need ``task.metrics.METRIC_FIELDS``) keeps a smaller record: the same
         values, a third of the memory and of its cost per step. ``abandon``: an event another
         thread may set to end the run early (within ``STEP_BLOCK`` steps; the run then raises).
-        Returns one :class:`BatchResult` per simulation, in order."""
+        ``swings`` (a swing batch only): one per simulation, a swing controller of ours
+        (``synthesis.swing.SwingController``, stepped inside the loop) or None (the swing valve
+        closed); the parking brake and the swing record fields as ``Simulator.run``'s
+        (``plant/swing.py``). Returns one :class:`BatchResult` per simulation, in order."""
         n = self.n
         durations = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).copy()
         if not np.all(np.isfinite(durations)) or np.any(durations <= 0):
@@ -139,8 +151,15 @@ class BatchSimulator:
         controllers = list(controllers) if controllers is not None else [None] * n
         loads = list(loads) if loads is not None else [None] * n
         metas = list(meta) if meta is not None else [None] * n
+        swings = list(swings) if swings is not None else [None] * n
+        if not self.swing and any(w is not None for w in swings):
+            raise UserError("swings: this batch's plants have no swing joint (plant.model = 'machine_swing' has)")
+        for w in swings:
+            if w is not None and not hasattr(w, "reference_at"):
+                raise UserError("swings: the batch engine steps our swing controller (synthesis.swing.SwingController) "
+                                "or none; run an open-loop swing command with Simulator.run")
         q0 = np.array([s.home_q for s in self.sims]) if q0 is None else np.array(q0, dtype=float).reshape(n, 3)
-        for name, seq in (("controllers", controllers), ("loads", loads), ("meta", metas)):
+        for name, seq in (("controllers", controllers), ("loads", loads), ("meta", metas), ("swings", swings)):
             if len(seq) != n:
                 raise UserError(f"batch: {name} must have one entry per simulation ({n}), got {len(seq)}")
         results: list[BatchResult | None] = [None] * n
@@ -151,7 +170,7 @@ class BatchSimulator:
         def run_shard(ids):
             return ids, self._run_group(ids, durations[ids], steps[ids], q0[ids], [controllers[i] for i in ids],
                                         None if commands is None else commands[ids], [loads[i] for i in ids],
-                                        [metas[i] for i in ids], cols)
+                                        [metas[i] for i in ids], cols, [swings[i] for i in ids])
 
         # the caller is gone (Ctrl-C, an error): shards stop soon
         self._abandon = abandon if abandon is not None else threading.Event()
@@ -277,8 +296,10 @@ class BatchSimulator:
         return sorted((sorted(p) for p in parts if p), key=lambda p: -sum(int(steps[i]) for i in p))
 
     # -- one shard: its set-up, its compiled loop, its results ---------------------------------
-    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None):
+    def _run_group(self, ids, durations, steps, q0, controllers, commands, loads, metas, cols=None, swings=None):
         n = len(ids)
+        nf = self.nf
+        swings = swings if swings is not None else [None] * n
         sims = [self.sims[i] for i in ids]
         params = [self.params[i] for i in ids]
         dt = self.dt
@@ -286,26 +307,29 @@ class BatchSimulator:
         # the set-up reads and writes the shared Simulators (holding forces, poses) and the
         # shared controllers (also those of other batches running in other threads): one shard
         # at a time; the stepping below runs in parallel
-        digs = [k for k, load in enumerate(loads) if isinstance(load, DigLoad)]
-        if len({id(loads[k]) for k in digs}) < len(digs):
+        digs = [k for k, load in enumerate(loads) if _dig_part(load) is not None]
+        if len({id(_dig_part(loads[k])) for k in digs}) < len(digs):
             raise UserError("loads: every dig member needs its own DigLoad (its terrain, fill and log)")
-        models = [sim.model for sim in sims]
+        # a swing member's own model: its parking brake is its swing dof's frictionloss (SwingMembers)
+        models = [copy.deepcopy(sim.model) if self.swing else sim.model for sim in sims]
         with _SETUP_LOCK:
             # -- start state: holding pressures at q0 against gravity and the load at t = 0
             tables = np.zeros((n, nmax + 1, 2))
             has_load = np.zeros(n, dtype=bool)
             for k, load in enumerate(loads):
-                if isinstance(load, DigLoad):  # a state-dependent load the compiled loop steps (DigMembers)
+                dl = _dig_part(load)
+                if dl is not None:  # a state-dependent load the compiled loop steps (DigMembers)
                     has_load[k] = True
-                    if load.body >= 0:  # the fill's mass goes into this member's own model
-                        models[k] = copy.deepcopy(sims[k].model)
-                        load.bind_model(models[k])
+                    if dl.body >= 0:  # the fill's mass goes into this member's own model
+                        if models[k] is sims[k].model:
+                            models[k] = copy.deepcopy(sims[k].model)
+                        dl.bind_model(models[k])
                     tables[k, 0] = _dig_probe(sims[k], q0[k], load)
                 elif load is not None:
                     tables[k, : steps[k] + 1] = _tabulated(load, int(steps[k]), dt)
                     has_load[k] = True
-            state = np.zeros((n, max(kn.state_rows(p, dt) for p in params), 3))  # + pilot-delay rings
-            cyl = np.zeros((n, 3, kn.NCYL))
+            state = np.zeros((n, max(kn.state_rows(p, dt) for p in params), nf))  # + pilot-delay rings
+            cyl = np.zeros((n, nf, kn.NCYL))
             simc = np.zeros((n, kn.NSIM))
             full_q0: list[np.ndarray | None] = [None] * n
             preload: list[np.ndarray | None] = [None] * n
@@ -318,7 +342,8 @@ class BatchSimulator:
             status = np.zeros(n, dtype=np.int64)
             errors: list[str | None] = [None] * n
             # -- sensors: the rest state before t = 0, the first sample for the controllers' reset
-            sensors = Sensors(params, np.concatenate([q0, np.zeros((n, 3)), state[:, kn.P1], state[:, kn.P2]], axis=1))
+            sensors = Sensors(params, np.concatenate([q0, np.zeros((n, 3)), state[:, kn.P1, :3], state[:, kn.P2, :3]],
+                                                     axis=1))
             sensed = sensors.out
             hist, sens, noise = sensors.hist, sensors.sens, sensors.noise
             delayed, row = sensors.delayed, (sensors.row if sensors.noisy else None)
@@ -394,10 +419,10 @@ class BatchSimulator:
                           [sim.info.joint_qpos[0] for sim in sims], [sim.info.joint_dof[0] for sim in sims])
         # the stacked MjData fields the kernels read (gathered every step) and write (scattered)
         qpos, qvel = np.zeros((n, 3)), np.zeros((n, 3))
-        ten_len, ten_vel = np.zeros((n, 3)), np.zeros((n, 3))
+        ten_len, ten_vel = np.zeros((n, nf)), np.zeros((n, nf))
         tip, com = np.zeros((n, 3)), np.zeros((n, 3))
         xfrc = np.zeros((n, 6))  # the tip wrench on the bucket body
-        cmd = np.zeros((n, 3))
+        cmd = np.zeros((n, nf))  # the valve commands (a swing batch: the swing valve's in column 3)
         ref = np.full((n, 3), math.nan)
         dhat = np.full((n, 3), math.nan)
         damping = np.array([[p.plant.viscous_friction] * 3 for p in params])
@@ -419,9 +444,10 @@ class BatchSimulator:
         commands_t = np.ascontiguousarray(commands.transpose(1, 0, 2)) if has_commands else np.zeros((1, n, 3))
         compact = cols is not None
         keep = np.asarray(cols[0], dtype=np.int64) if compact else np.zeros(0, dtype=np.int64)
-        forces = np.zeros((n, 3))  # the cylinder forces of a step, before they go into each MjData's ctrl
+        forces = np.zeros((n, nf))  # the cylinder forces of a step, before they go into each MjData's ctrl
         noisy = row is not None
         dig = DigMembers(loads, datas, sims) if digs else None
+        sw = SwingMembers(swings, models, datas, sims, steps, dt) if self.swing else _NO_SWING
         # blocks of steps between returns to Python (an abandoned run ends within one block); a
         # block with noisy sensors stays inside one chunk of noise rows (Sensors.row draws it)
         i = 0
@@ -439,14 +465,19 @@ class BatchSimulator:
                                 hold_row, H, G, ctl_out, xnext, nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl,
                                 simc, forces, use_friction, any_load, tables, tip, com, xfrc,
                                 rec_view, damping, compact, rec, keep, rows, dig is not None, tabs.dad, tabs.dsz,
-                                tabs.dpar, tabs.dn, tabs.anchors, tabs.tipvel)
+                                tabs.dpar, tabs.dn, tabs.anchors, tabs.tipvel, self.swing, sw.swa, sw.sws, sw.swp,
+                                sw.swx, sw.out)
             if dig is not None:
                 dig.sync()
             i = end
             if left == 0:
                 break
             if self._abandon.is_set():
+                if self.swing:
+                    sw.release()
                 raise _Abandoned
+        if self.swing:
+            sw.release()
         for k in range(n):
             if fail_step[k] >= 0:
                 t = fail_step[k] * dt
@@ -458,6 +489,9 @@ class BatchSimulator:
             m = run_meta(params[k], dt, q0[k], sims[k].valve_sign, controllers[k],
                          {"batch_index": int(ids[k]), **(metas[k] or {})})
             record = Record.from_block(rec[k, : rows[k]], COLUMNS if cols is None else cols[1], m)
+            if self.swing:
+                record.update(Record.from_block(sw.tables[k][: rows[k]], SWING_LAYOUT))
+                record.meta["swing"] = sw.meta(k)
             if errors[k]:
                 record.meta["status"] = errors[k]
             out.append(BatchResult(record, errors[k]))
@@ -469,15 +503,26 @@ def _dig_probe(sim: Simulator, q0, load) -> tuple[float, float]:
     start pose at rest, the bucket angle of that pose), its force the start's holding load."""
     sim.set_state(q0)
     tip = sim.data.site_xpos[sim.info.tip_site]
-    qpos = load.qpos
+    dl = _dig_part(load)  # a truck-loading cycle's TruckLoad probes through its own call (its strip test)
+    qpos = dl.qpos
     if qpos.shape == (3,):  # the angle of this plant at q0, whichever MjData the load was made with
         j0 = sim.info.joint_qpos[0]
-        load.qpos = sim.data.qpos[j0:j0 + 3]
+        dl.qpos = sim.data.qpos[j0:j0 + 3]
     try:
         fx, fz = load(0.0, (tip[0], tip[2]), (0.0, 0.0))
     finally:
-        load.qpos = qpos
+        dl.qpos = qpos
     return float(fx), float(fz)
+
+
+def _dig_part(load):
+    """The ``terrain.DigLoad`` of a load the compiled loop digs with: the load itself, or a
+    truck-loading cycle's (``task/truck_loading.TruckLoad``: its ``inner``, the dump rule
+    stepped beside it, ``DigMembers``); None for any other load."""
+    if isinstance(load, DigLoad):
+        return load
+    inner = getattr(load, "inner", None)
+    return inner if isinstance(inner, DigLoad) and hasattr(load, "truck") else None
 
 
 def _address(a, shape=None) -> int:
@@ -505,6 +550,9 @@ def _start_plant(sim, params, dt: float, q0, f0, name):
     sim.set_state(q0)
     full_q0 = sim.data.qpos.copy()
     h0 = sim.data.ten_length[list(sim.info.tendon)].tolist()
+    if sim.info.swing:  # the swing motor's row (Simulator.run's): level ground, no torque about the axis at rest
+        h0.append(float(sim.data.ten_length[sim.info.swing_tendon]))
+        hold = np.append(hold, 0.0)
     hyd = HydraulicCylinders(params, dt, sim.valve_sign)
     try:
         hyd.reset(h0, hold.tolist())
@@ -552,10 +600,13 @@ class DigMembers:
     def set(self, k: int, ld, data, sim) -> None:
         """Member k's row: its ``DigLoad`` ``ld`` (bound to the model its MjData ``data`` steps
         with) or, for any other load, no dig (``BatchSession`` sets a member again at a restart)."""
-        self.loads[k] = ld
+        dl = _dig_part(ld)
+        self.loads[k] = dl
         self.dad[k], self.dsz[k], self.dpar[k], self.dn[k] = 0, 0, 0.0, 0
-        if isinstance(ld, DigLoad):
-            self._set(k, ld, data, sim)
+        if dl is not None:
+            self._set(k, dl, data, sim)
+            if dl is not ld:
+                self._set_truck(k, ld, data, sim)
 
     def _set(self, k, ld, data, sim) -> None:
         dig = ld.dig
@@ -613,11 +664,118 @@ class DigMembers:
         p[bl.DP_ASPECT], p[bl.DP_ANGLEPER] = ld.aspect, ld.period
         self.dn[k] = ld._n  # the rows its probe at t = 0 logged
 
+    def _set_truck(self, k, ld, data, sim) -> None:
+        """A truck member's dump rule (``batch_loop._truck_dump``): the TruckLoad ``ld``'s arrays and
+        constants, the fill's centre (the ``payload`` site) in this member's MjData."""
+        a, z, p = self.dad[k], self.dsz[k], self.dpar[k]
+        a[bl.DA_FILLAT] = _address(data.site_xpos[sim.model.site("payload").id], (3,))
+        a[bl.DA_TACC] = _address(ld._acc, (3,))
+        a[bl.DA_TVOL] = _address(ld.volumes, (ld.volumes.shape[0], 3))
+        z[bl.DS_TRUCK], z[bl.DS_TVOLROWS] = 1, ld.volumes.shape[0]
+        ter = ld.dig.terrain
+        p[[bl.DP_HALFW, bl.DP_HIGH, bl.DP_TCAP, bl.DP_FULL, bl.DP_EMPTYE, bl.DP_MOUTHX, bl.DP_MOUTHZ]] = (
+            ld.half_width, ld.high, ld.capacity, ld.full, ld.empty, ld.mouth[0], ld.mouth[1])
+        p[[bl.DP_BEDX0, bl.DP_BEDX1, bl.DP_BEDY0, bl.DP_BEDY1, bl.DP_FLOOR]] = ld.bed
+        p[[bl.DP_TX0, bl.DP_TDX, bl.DP_TWIDTH]] = ter.x0, ter.dx, ter.width
+
     def sync(self) -> None:
         """Each load's count of logged rows after a block of steps."""
         for k, ld in enumerate(self.loads):
             if isinstance(ld, DigLoad):
                 ld._n = int(self.dn[k])
+
+
+class _NoSwing:
+    """The swing tables of a batch without the swing (zero rows: ``run_steps`` with ``swing`` false
+    never reads them; the array types of :class:`SwingMembers`', one compiled loop)."""
+
+    swa = np.zeros((0, bl.NSWADDR), dtype=np.int64)
+    sws = np.zeros((0, bl.NSWSIZE), dtype=np.int64)
+    swp = np.zeros((0, bl.NSWPAR))
+    swx = np.zeros((0, bl.NSWSTATE))
+    out = np.zeros((0, 2))
+
+
+_NO_SWING = _NoSwing()
+
+
+class SwingMembers:
+    """The swing of every member of a swing batch as the compiled loop steps it
+    (``batch_loop._swing_commands`` / ``_swing_records``; ``plant/swing.py``'s ``SwingDrive`` in
+    the single run): per member the addresses of its swing angle and rate (its MjData), of its
+    swing dof's frictionloss (its own MjModel: the parking brake), of its swing record table and
+    of its controller's tables (the reference angle and rate at each sample, the DOB's
+    matrices and state, the valve's inverse), with their sizes, gains and the brake's state.
+    The brake is set at construction (the run starts parked, as ``SwingDrive``'s), the model's
+    own friction written back by :meth:`release`."""
+
+    def __init__(self, swings, models, datas, sims, steps, dt: float):
+        n = len(swings)
+        self.swa = np.zeros((n, bl.NSWADDR), dtype=np.int64)
+        self.sws = np.zeros((n, bl.NSWSIZE), dtype=np.int64)
+        self.swp = np.zeros((n, bl.NSWPAR))
+        self.swx = np.zeros((n, bl.NSWSTATE))
+        self.out = np.zeros((n, 2))
+        self.tables, self._keep, self._meta = [], [], []
+        self.models, self.dofs, self.friction = models, [], []
+        for k, (w, m, d, sim) in enumerate(zip(swings, models, datas, sims)):
+            info, sp = sim.info, sim.params.swing
+            dof = info.swing_dof
+            friction = float(m.dof_frictionloss[dof])
+            delay = int(round(sp.brake_delay / dt))
+            tab = np.full((int(steps[k]) + 1, bl.SWING_WIDTH), math.nan)
+            a, z, p, x = self.swa[k], self.sws[k], self.swp[k], self.swx[k]
+            a[bl.SA_PSI] = d.qpos[info.swing_qpos:].ctypes.data
+            a[bl.SA_PSID] = d.qvel[dof:].ctypes.data
+            a[bl.SA_FRIC] = m.dof_frictionloss[dof:].ctypes.data
+            a[bl.SA_TAB] = tab.ctypes.data
+            z[bl.SZ_ON], z[bl.SZ_DELAY], z[bl.SZ_ROWS] = 1, delay, tab.shape[0]
+            p[bl.SP_FRIC], p[bl.SP_BRAKE], p[bl.SP_NEUTRAL] = friction, sp.brake_torque, SWING_NEUTRAL
+            x[bl.SX_U], x[bl.SX_REF], x[bl.SX_DHAT] = 0.0, math.nan, math.nan
+            x[bl.SX_NEUTRAL], x[bl.SX_ENGAGED] = float(delay), 1.0  # parked: the lever long enough in neutral
+            keep = [tab]
+            empty = np.zeros(1)
+            phi = gy = gu = cc = xi = xn = valve = empty
+            if w is not None:
+                ratio = int(round(w.period / dt))
+                if ratio < 1 or abs(ratio * dt - w.period) > 1e-9:
+                    raise UserError(f"swing.period: {w.period} s must be a multiple of the step {dt} s")
+                w.reset(0.0, float(d.qpos[info.swing_qpos]))
+                nref = int(steps[k]) // ratio + 1
+                ref = np.ascontiguousarray(w.reference_at((np.arange(nref) * ratio) * dt))  # the single run's i * dt
+                nx = w.xi.shape[0]
+                if nx:
+                    phi, gy, gu, cc = (np.ascontiguousarray(v, dtype=float) for v in (w.Phi, w.Gy, w.Gu, w.C))
+                    xi, xn = np.zeros(nx), np.zeros(nx)  # this member's own DOB state (the controller may be shared)
+                if w.valve is not None:
+                    valve = np.ascontiguousarray(w._tab, dtype=float)
+                z[bl.SZ_CTRL], z[bl.SZ_RATIO], z[bl.SZ_NREF], z[bl.SZ_NXI] = 1, ratio, nref, nx
+                z[bl.SZ_VALVE], z[bl.SZ_NVALVE] = int(w.valve is not None), valve.shape[0]
+                p[bl.SP_KP], p[bl.SP_INVKV], p[bl.SP_KV], p[bl.SP_DY] = w.kp, w.inv_kv, w.kv, w.Dy
+                a[bl.SA_REF] = ref.ctypes.data
+                keep.append(ref)
+            for col, arr in ((bl.SA_PHI, phi), (bl.SA_GY, gy), (bl.SA_GU, gu), (bl.SA_C, cc), (bl.SA_XI, xi),
+                             (bl.SA_XN, xn), (bl.SA_VALVE, valve)):
+                a[col] = arr.ctypes.data
+                keep.append(arr)
+            if w is None:
+                a[bl.SA_REF] = empty.ctypes.data
+            self._keep.append(keep)  # alive while the loop reads them
+            self.tables.append(tab)
+            self.dofs.append(dof)
+            self.friction.append(friction)
+            self._meta.append({"controller": getattr(w, "name", None), "brake_torque_nm": sp.brake_torque,
+                               "brake_delay_steps": delay})
+            m.dof_frictionloss[dof] = friction + sp.brake_torque  # the run starts parked, brake on
+
+    def meta(self, k: int) -> dict:
+        """Member k's ``record.meta["swing"]`` (``SwingDrive.meta``)."""
+        return dict(self._meta[k])
+
+    def release(self) -> None:
+        """Every member's swing friction back to its model's own (``SwingDrive.release``)."""
+        for m, dof, f in zip(self.models, self.dofs, self.friction):
+            m.dof_frictionloss[dof] = f
 
 
 class RecordBlocks:
@@ -754,6 +912,9 @@ class BatchSession:
     def __init__(self, batch: "BatchSimulator", period: float, duration, *, ids=None, q0=None, loads=None,
                  controllers=None, fields=None, meta=None):
         self.batch = batch
+        if batch.swing:
+            raise UserError("plant.model: a session (a user's or an agent's controller between the control instants) "
+                            "has no swing yet; run 'machine_swing' plants with BatchSimulator.run or Simulator.run")
         self.ids = list(range(batch.n)) if ids is None else [int(i) for i in ids]
         n = self.n = len(self.ids)
         dt = self.dt = batch.dt

@@ -24,6 +24,7 @@ loop never runs old kernels. ``KERNEL_LAYOUT`` below stays as a record of the la
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -35,11 +36,12 @@ from numba.extending import intrinsic
 
 from . import kernel as kn
 from .model import mujoco_library
+from . import terrain as tn
 from .terrain import dig_step_filled
 
 FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
 #: the kernels' version this loop was compiled against (module docstring): issue 18 item 4, the pilot stage
-KERNEL_LAYOUT = "the rod port's meter-out notch (rod_meter_out_ratio, cyl column KRO)"
+KERNEL_LAYOUT = "the swing and the truck's dump inside the loop (SwingMembers, DS_TRUCK)"
 
 # columns of the per-simulation address table (MjData fields the loop reads and writes)
 AD_QPOS, AD_QVEL, AD_TENLEN, AD_TENVEL, AD_TIP, AD_COM, AD_XFRC, AD_CTRL, AD_QACC = range(9)
@@ -104,9 +106,10 @@ def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load):
         for k in range(3):
             qpos[s, k] = a[k]
             qvel[s, k] = b[k]
+            tip[s, k] = f[k]
+        for k in range(ten_len.shape[1]):  # the cylinders' tendons (and a swing plant's motor, its fourth)
             ten_len[s, k] = c[k]
             ten_vel[s, k] = e[k]
-            tip[s, k] = f[k]
         if any_load:
             g = _f64(ad[s, AD_COM])
             for k in range(3):
@@ -134,7 +137,7 @@ def _finish_step(s, mptr, dptr, ad, forces, xfrc, any_load):
     """Member s's cylinder forces into its ctrl (and, with ``any_load``, its tip wrench into
     xfrc_applied), then ``mj_step2``; true when MuJoCo's state went bad (:func:`_unstable`)."""
     c = _f64(ad[s, AD_CTRL])
-    for k in range(3):
+    for k in range(forces.shape[1]):  # the cylinders' (and a swing plant's motor torque, its fourth)
         c[k] = forces[s, k]
     if any_load:
         x = _f64(ad[s, AD_XFRC])
@@ -149,7 +152,8 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
               ratio, any_closed, noisy, row_base, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
               active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext, nx, iu,
               comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load, tables, tip, com,
-              xfrc, rec, damping, compact, rec_kept, keep, rows, dig, dad, dsz, dpar, dn, anchors, tipvel):
+              xfrc, rec, damping, compact, rec_kept, keep, rows, dig, dad, dsz, dpar, dn, anchors, tipvel, swing, swa,
+              sws, swp, swx, sw_out):
     """Steps ``i0 .. i1 - 1`` of every running simulation (module docstring). ``steps`` (N,)
     each one's last step; ``mptr``, ``dptr`` (N,) its MjModel / MjData addresses, ``ad`` its
     field addresses (:func:`addresses`); ``fail_step`` (N,) gets the step at which a
@@ -171,7 +175,13 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
     controller and hydraulics do not read, so computing it before them gives the single run's
     numbers (one difference: a member the hydraulics stop at step i has logged and cut step i
     too; its record ends before it). ``dad`` .. ``tipvel``: the dig tables
-    (``plant.batch.DigMembers``; zero rows without ``dig``)."""
+    (``plant.batch.DigMembers``; zero rows without ``dig``).
+
+    With ``swing`` (a batch of swing plants: ``cmd``, ``state``, ``cyl``, ``forces``, ``ten_len``,
+    ``ten_vel`` with a fourth column, the motor's), each swing member's command and brake
+    (:func:`_swing_commands`) before the step's hydraulics, its swing record row
+    (:func:`_swing_records`) after the record's: ``swa`` .. ``sw_out`` the tables of
+    ``plant.batch.SwingMembers`` (zero rows without ``swing``)."""
     n = status.shape[0]
     running = 0
     for i in range(i0, i1):
@@ -194,10 +204,14 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
         row_i = i
         if compact:
             row_i = 0
+        if swing:
+            _swing_commands(i, status, swa, sws, swp, swx, sw_out, cmd)
         kn.batch_step(i, t, control, sample_row, delayed, qpos, qvel, state, hist, sens, noise, sensed, status,
                       active, z, iq, ref_tab, ref_of, ref_period, ref_last, ref_end, hold_row, H, G, ctl_out, xnext,
                       nx, iu, comp, cmd, ref, dhat, ten_len, ten_vel, cyl, simc, forces, friction, any_load,
                       tables, tip, com, xfrc, rec, row_i, damping, compact, rec_kept, keep)
+        if swing:
+            _swing_records(i, status, swa, sws, swx, state, tip)
         if dig:
             _dig_apply(status, dad, dsz, tables[i], com, xfrc)
         running = 0
@@ -234,19 +248,25 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
 # read and written in place through their addresses (``plant.batch.DigMembers``), one table row
 # per member: no Python and no allocation per step.
 (DA_STATE, DA_H, DA_TAB, DA_EXT, DA_GRID, DA_TOOL, DA_LOG, DA_EXTRA, DA_POINT, DA_EMPTY, DA_FILLCOM, DA_APPLIED,
- DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES, DA_BANCHOR, DA_BAXIS, DA_BQVEL) = range(21)
-NDIGADDR = 21  # + the rocking base's joint anchors, axes and rates in its MjData (DS_NBASE of them)
+ DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES, DA_BANCHOR, DA_BAXIS, DA_BQVEL, DA_FILLAT,
+ DA_TACC, DA_TVOL) = range(24)
+NDIGADDR = 24  # + the rocking base's joint anchors, axes and rates in its MjData (DS_NBASE of them); + a truck
+# member's (task/truck_loading.TruckLoad): the fill's centre in its MjData (the payload site), the load's
+# cumulative volumes (3,) and their log (DS_TVOLROWS, 3)
 # integer sizes: dig member?, terrain nodes, the soil table's (alpha, depth, slope) nodes, log rows,
 # extra-load rows, bodies of the model, the bucket body, whether the soil sees the actual bucket
 # angle (else the angle table, DA_ANGLES, of DS_ANGLES rows), the state / grid / tool / empty sizes
 (DS_ON, DS_NODES, DS_NA, DS_ND, DS_NS, DS_LOGROWS, DS_EXTRAROWS, DS_NBODY, DS_BODY, DS_ACTUAL, DS_ANGLES,
- DS_STATE, DS_GRID, DS_TOOL, DS_EMPTY, DS_NBASE, DS_BSLIDE) = range(17)
-NDIGSIZE = 17  # + the base's joint count and slide mask (kernel.add_base_velocity)
+ DS_STATE, DS_GRID, DS_TOOL, DS_EMPTY, DS_NBASE, DS_BSLIDE, DS_TRUCK, DS_TVOLROWS) = range(19)
+NDIGSIZE = 19  # + the base's joint count and slide mask (kernel.add_base_velocity); a truck member?, its log rows
 # float parameters: Digging's (x0, dx, width, bank capacity, spill length, v0, slope length), the
 # extra load's period, s_max, the soil's density, the fill box's aspect, the angle table's period
 (DP_X0, DP_DX, DP_WIDTH, DP_CAP, DP_SPILL, DP_V0, DP_SLOPELEN, DP_EXTRAPER, DP_SMAX, DP_DENSITY, DP_ASPECT,
- DP_ANGLEPER) = range(12)
-NDIGPAR = 12
+ DP_ANGLEPER, DP_HALFW, DP_HIGH, DP_TCAP, DP_FULL, DP_EMPTYE, DP_MOUTHX, DP_MOUTHZ, DP_BEDX0, DP_BEDX1, DP_BEDY0,
+ DP_BEDY1, DP_FLOOR, DP_TX0, DP_TDX, DP_TWIDTH) = range(27)
+NDIGPAR = 27  # + a truck member's: the strip's half width, the height it reports off the strip, the bucket's
+# bank capacity, the dump rule's mouth elevations (full, empty) [rad] and mouth normal, the truck bed's box,
+# the terrain's x0, dx and width (TruckLoad's own copies)
 
 
 @numba.njit(**kn._JIT)
@@ -286,13 +306,145 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
     angles = numba.carray(_f64(dad[s, DA_ANGLES]), (dsz[s, DS_ANGLES],))
     q = qpos[s] if dsz[s, DS_ACTUAL] != 0 else qpos[s, 0:0]  # empty: the angle table
     p = dpar[s]
+    truck = dsz[s, DS_TRUCK] != 0
+    z_tip = tip[s, 2]
+    on_strip = True
+    if truck:  # swung away from the soil strip, the soil sees the tip high above the ground (TruckLoad)
+        on_strip = abs(tip[s, 1]) <= p[DP_HALFW]
+        if not on_strip:
+            z_tip = p[DP_HIGH]
     fx, fz, dn[s] = dig_step_filled(state, h, p[DP_X0], p[DP_DX], p[DP_WIDTH], p[DP_CAP], p[DP_SPILL], tab, grid,
-                                    p[DP_V0], p[DP_SLOPELEN], ext, tool, tip[s, 0], tip[s, 2], tipvel[s, 0],
+                                    p[DP_V0], p[DP_SLOPELEN], ext, tool, tip[s, 0], z_tip, tipvel[s, 0],
                                     tipvel[s, 1], t, q, angles, p[DP_ANGLEPER], log, dn[s], extra, p[DP_EXTRAPER],
                                     p[DP_SMAX], point, empty, fill_com, p[DP_DENSITY], p[DP_ASPECT], applied, bmass,
                                     bipos, binertia, biquat, dsz[s, DS_BODY])
     fext[s, 0] = fx
     fext[s, 1] = fz
+    if truck:
+        _truck_dump(s, state, h, p, on_strip, qpos[s, 0] + qpos[s, 1] + qpos[s, 2], dad, dsz, dn[s] - 1)
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def _truck_dump(s, state, h, p, on_strip, beta, dad, dsz, k):
+    """A truck member's dump after its soil step (``task/truck_loading.TruckLoad.__call__``'s rule on
+    its arrays): out of the soil, the fill beyond the share its mouth's elevation holds leaves the
+    bucket from the fill's centre, into the truck's bed, back onto the strip or beside it; the
+    cumulative volumes (dumped, laid back, dropped) into log row ``k``."""
+    fill = state[tn._FILL]
+    if not (state[tn._DEPTH] <= 0.0 and fill > 0.0):
+        _truck_log(s, dad, dsz, k)
+        return
+    e = p[DP_MOUTHX] * math.sin(beta) + p[DP_MOUTHZ] * math.cos(beta)
+    e = math.asin(max(-1.0, min(1.0, e)))
+    share = min(max((e - p[DP_EMPTYE]) / (p[DP_FULL] - p[DP_EMPTYE]), 0.0), 1.0)
+    out = fill - share * p[DP_TCAP]
+    if out > 0.0:
+        state[tn._FILL] -= out
+        acc = numba.carray(_f64(dad[s, DA_TACC]), (3,))
+        at = numba.carray(_f64(dad[s, DA_FILLAT]), (3,))
+        x, y, z = at[0], at[1], at[2]
+        if p[DP_BEDX0] <= x <= p[DP_BEDX1] and p[DP_BEDY0] <= y <= p[DP_BEDY1] and z >= p[DP_FLOOR]:
+            acc[0] += out
+        elif on_strip:
+            tn.deposit(h, p[DP_TX0], p[DP_TDX], x - 0.15, x + 0.15, out / p[DP_TWIDTH])
+            acc[1] += out
+        else:
+            acc[2] += out
+    _truck_log(s, dad, dsz, k)
+
+
+@numba.njit(**kn._JIT)
+def _truck_log(s, dad, dsz, k):
+    if 0 <= k < dsz[s, DS_TVOLROWS]:
+        acc = numba.carray(_f64(dad[s, DA_TACC]), (3,))
+        vol = numba.carray(_f64(dad[s, DA_TVOL]), (dsz[s, DS_TVOLROWS], 3))
+        for c in range(3):
+            vol[k, c] = acc[c]
+
+
+# -- the swing inside the loop: the truck-loading cycle's upper structure (plant/swing.py's SwingDrive) ---------
+# Per swing member (``plant.batch.SwingMembers``): addresses of its swing angle and rate in its MjData, the
+# swing dof's frictionloss in its own MjModel (the parking brake), its swing record table, its controller's
+# reference table (angle, rate at each sample) and DOB matrices, its valve's inverse table
+(SA_PSI, SA_PSID, SA_FRIC, SA_TAB, SA_REF, SA_PHI, SA_GY, SA_GU, SA_C, SA_XI, SA_XN, SA_VALVE) = range(12)
+NSWADDR = 12
+# sizes: swing member?, has a controller?, its steps per sample, reference rows, DOB order, valve inverse?, the
+# brake's delay [steps], record rows, valve table length
+(SZ_ON, SZ_CTRL, SZ_RATIO, SZ_NREF, SZ_NXI, SZ_VALVE, SZ_DELAY, SZ_ROWS, SZ_NVALVE) = range(9)
+NSWSIZE = 9
+# parameters: kp, 1 / K_v, kv, the DOB's Dy, the joint's own friction torque, the brake torque, the neutral band
+(SP_KP, SP_INVKV, SP_KV, SP_DY, SP_FRIC, SP_BRAKE, SP_NEUTRAL) = range(7)
+NSWPAR = 7
+# state: the command, the last reference angle, the DOB's estimate, steps in neutral, brake engaged (1 / 0)
+(SX_U, SX_REF, SX_DHAT, SX_NEUTRAL, SX_ENGAGED) = range(5)
+NSWSTATE = 5
+SWING_WIDTH = 13  # the swing record's columns (plant/swing.py SWING_FIELDS)
+
+
+@numba.njit(**kn._JIT)
+def _swing_commands(i, status, swa, sws, swp, swx, out2, cmd):
+    """Step ``i``'s swing valve command of every running swing member into ``cmd[s, 3]`` and its
+    brake (``SwingDrive.command``'s rule): its controller at its samples (``kernel.swing_control``
+    on the reference table's row ``i // ratio``), the command held between; the brake engages
+    after ``delay`` steps of a neutral command and releases at the next command, written into
+    its model's swing frictionloss."""
+    for s in range(status.shape[0]):
+        if status[s] != 0 or sws[s, SZ_ON] == 0:
+            continue
+        x = swx[s]
+        p = swp[s]
+        if sws[s, SZ_CTRL] != 0 and i % sws[s, SZ_RATIO] == 0:
+            nref = sws[s, SZ_NREF]
+            k = i // sws[s, SZ_RATIO]
+            if k >= nref:
+                k = nref - 1
+            ref = numba.carray(_f64(swa[s, SA_REF]), (nref, 2))
+            nx = sws[s, SZ_NXI]
+            kn.swing_control(ref[k, 0], ref[k, 1], _f64(swa[s, SA_PSI])[0], _f64(swa[s, SA_PSID])[0], p[SP_KP],
+                             p[SP_INVKV], p[SP_KV], numba.carray(_f64(swa[s, SA_PHI]), (nx, nx)),
+                             numba.carray(_f64(swa[s, SA_GY]), (nx,)), numba.carray(_f64(swa[s, SA_GU]), (nx,)),
+                             numba.carray(_f64(swa[s, SA_C]), (nx,)), p[SP_DY], numba.carray(_f64(swa[s, SA_XI]), (nx,)),
+                             numba.carray(_f64(swa[s, SA_XN]), (nx,)), sws[s, SZ_VALVE] != 0,
+                             numba.carray(_f64(swa[s, SA_VALVE]), (sws[s, SZ_NVALVE],)), out2[s])
+            x[SX_U] = out2[s, 0]
+            x[SX_REF] = ref[k, 0]
+            x[SX_DHAT] = out2[s, 1]
+        u = x[SX_U]
+        cmd[s, 3] = u
+        if abs(u) < p[SP_NEUTRAL]:
+            x[SX_NEUTRAL] += 1.0
+        else:
+            x[SX_NEUTRAL] = 0.0
+        engaged = x[SX_NEUTRAL] >= sws[s, SZ_DELAY]
+        if engaged != (x[SX_ENGAGED] != 0.0):
+            x[SX_ENGAGED] = 1.0 if engaged else 0.0
+            f = _f64(swa[s, SA_FRIC])
+            f[0] = p[SP_FRIC] + (p[SP_BRAKE] if engaged else 0.0)
+    return 0
+
+
+@numba.njit(**kn._JIT)
+def _swing_records(i, status, swa, sws, swx, state, tip):
+    """Row ``i`` of every running swing member's swing record (``SwingDrive.record``'s columns)."""
+    for s in range(status.shape[0]):
+        if status[s] != 0 or sws[s, SZ_ON] == 0 or i >= sws[s, SZ_ROWS]:
+            continue
+        r = numba.carray(_f64(swa[s, SA_TAB]), (sws[s, SZ_ROWS], SWING_WIDTH))[i]
+        x = swx[s]
+        r[0] = _f64(swa[s, SA_PSI])[0]
+        r[1] = _f64(swa[s, SA_PSID])[0]
+        r[2] = state[s, kn.P1, 3]
+        r[3] = state[s, kn.P2, 3]
+        r[4] = state[s, kn.FORCE, 3]
+        r[5] = x[SX_U]
+        r[6] = state[s, kn.SPOOL, 3]
+        r[7] = x[SX_REF]
+        r[8] = x[SX_ENGAGED]
+        r[9] = state[s, kn.Q1, 3]
+        r[10] = tip[s, 0]
+        r[11] = tip[s, 1]
+        r[12] = tip[s, 2]
     return 0
 
 

@@ -991,6 +991,42 @@ def valve_inverse(u, tab):
     return v if u >= 0.0 else -v
 
 
+@numba.njit(**_JIT)
+def swing_control(r, rd, psi, psid, kp, inv_kv, kv, Phi, Gy, Gu, C, Dy, xi, xn, valve_on, tab, out):
+    """One sample of the swing's position and rate loop (``synthesis.swing.SwingController``,
+    the single run's and the batch's arithmetic): the reference angle ``r`` [rad] and rate ``rd``
+    [rad/s] at the sample, the measured ``psi`` [rad] and ``psid`` [rad/s];
+    v = rd + kp (r - psi), u = v / K_v + kv (v - psid) (``inv_kv`` = 1 / K_v). With a DOB
+    (``xi`` of length > 0: its discrete state, ``Phi``, ``Gy``, ``Gu``, ``C``, ``Dy``)
+    d = C xi + Dy psi, u = sat(u - d), xi <- Phi xi + Gy psi + Gu u (``xn`` scratch). Then
+    saturated and, with ``valve_on``, through the valve's opening-curve inverse ``tab``
+    (:func:`valve_inverse`). ``out[0]`` the valve command, ``out[1]`` d (NaN without a DOB)."""
+    v = rd + kp * (r - psi)
+    u = v * inv_kv + kv * (v - psid)
+    nx = xi.shape[0]
+    d = math.nan
+    if nx > 0:
+        acc = 0.0
+        for k in range(nx):
+            acc += C[k] * xi[k]
+        d = acc + Dy * psi
+        u = u - d
+        u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+        for j in range(nx):
+            a = 0.0
+            for k in range(nx):
+                a += Phi[j, k] * xi[k]
+            xn[j] = a + Gy[j] * psi + Gu[j] * u
+        for j in range(nx):
+            xi[j] = xn[j]
+    u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
+    if valve_on:
+        u = valve_inverse(u, tab)
+    out[0] = u
+    out[1] = d
+    return 0
+
+
 def deadband_table(o: float) -> np.ndarray:
     """``kernel.valve_inverse``'s table of the deadband compensation of overlap ``o`` [-]
     (none for o = 0)."""

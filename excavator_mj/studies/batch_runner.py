@@ -28,7 +28,7 @@ from ..errors import UserError
 from ..plant.batch import BatchSimulator
 from ..synthesis.controllers import make_controller
 from ..synthesis.design import load_design
-from ..task.kinds import DIG_METRIC_FIELDS, TASK_KINDS, single_loop_only, task_kind
+from ..task.kinds import DIG_METRIC_FIELDS, TASK_KINDS, TRUCK_METRIC_FIELDS, single_loop_only, task_kind
 from ..task.metrics import METRIC_FIELDS, add_tipping_margin, metrics
 from ..task.runner import USER_KIND, USER_REFERENCE_PERIOD, TaskRun, build_load, build_reference, run_task
 from ..task.scenario import default_design, scenario_params
@@ -59,8 +59,12 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
     Dig cases (``trajectory.kind = "dig"``) run on the batch engine too, each its own terrain,
     fill and bucket mass inside the compiled loop (``plant.batch.DigMembers``), measured as
     ``run_task`` measures them (``DigTask.finish``; ``TaskRun.dig``); one with ``soil.estimate``
-    goes to the single-run loop. ``tipping_margin`` false skips the machine's tipping margin
-    (about 50 ms a 5 s run on the 20 t machine; a study that does not report it)."""
+    goes to the single-run loop. Truck-loading cases (``trajectory.kind = "truck_loading"``) run
+    on the batch engine with their swing (``plant.batch.SwingMembers``: the swing controller,
+    parking brake and dump inside the loop), in batches of their own (a batch is all swing
+    plants or none). ``tipping_margin`` false skips the machine's tipping margin (about 50 ms a
+    5 s run on the 20 t machine; a study that does not report it), except on a truck-loading
+    cycle, whose own numbers include it."""
     if controller is not None:
         scns = [c if isinstance(c, dict) else c[0] for c in cases]
         name = label or getattr(controller, "__name__", None) or type(controller).__name__
@@ -91,6 +95,17 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
     cases = [(scn, kind or scn["controller"]["kind"],
               design or scn["controller"].get("design") or default_design(kind or scn["controller"]["kind"]))
              for scn, kind, design in cases]
+    swing = [task_kind(scn) is TASK_KINDS["truck_loading"] for scn, _, _ in cases]
+    if any(swing) and not all(swing):  # a batch is all swing plants or none (plant.batch.BatchSimulator)
+        groups = [[i for i in range(len(cases)) if swing[i] == flag] for flag in (False, True)]
+        done: dict = {}
+        for group in groups:
+            base = len(done)
+            inner = None if progress is None else (lambda d, _total, base=base: progress(base + d, len(cases)))
+            done.update(zip(group, run_tasks([cases[i] for i in group], nthread=nthread, chunk=chunk,
+                                             keep_records=keep_records, progress=inner,
+                                             tipping_margin=tipping_margin)))
+        return [done[i] for i in range(len(cases))]
     workers = nthread or os.cpu_count() or 1
     parts = _split(len(cases), chunk, workers)
     shared = _SharedParts(tipping_margin)
@@ -219,31 +234,35 @@ def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, aba
     params = [scenario_params(scn) for scn, _, _ in part]
     with shared._lock:
         batch = BatchSimulator(params, nthread=nthread, plants=shared.plants)
-    items = []
+    items, swings = [], []
     for k, (scn, kind, design) in enumerate(part):
         ref, ctl = shared.get(scn, kind, design, params[k], batch.sims[k])
-        task = task_kind(scn)  # the line's harmonic load (build_load), or the dig cycle's DigLoad
+        task = task_kind(scn)  # the line's harmonic load (build_load), the dig cycle's DigLoad, the truck's TruckLoad
         items.append((ref, ctl, task.load(scn, ref, batch.sims[k]), task))
+        swings.append(task.swing(scn, ref, batch.sims[k]) if hasattr(task, "swing") else None)
     fields = None
-    if not keep_records:  # the metrics' fields (+ what a dig run's supply energy reads)
+    if not keep_records:  # the metrics' fields (+ what a dig run's supply energy reads, the truck's pump power)
         fields = METRIC_FIELDS + (DIG_METRIC_FIELDS if any(it[3] is not TASK_KINDS["line"] for it in items) else ())
+        if batch.swing:
+            fields += TRUCK_METRIC_FIELDS
     t0 = time.perf_counter()
     metas = [{"scenario": {k: v for k, v in scn.items() if not k.startswith("_")}, "label": f"{kind} ({design})",
               "design": design, "reference": it[0].description} for (scn, kind, design), it in zip(part, items)]
     results = batch.run([it[0].duration for it in items], q0=[it[0].theta[0] for it in items],
                         controllers=[it[1] for it in items], loads=[it[2] for it in items], meta=metas,
-                        fields=fields, abandon=abandon)
+                        fields=fields, abandon=abandon, swings=swings if batch.swing else None)
     wall = (time.perf_counter() - t0) / len(part)
     out = []
     for k, ((scn, kind, design), it, res, meta) in enumerate(zip(part, items, results, metas)):
         ref, _, load, task = it
         m = metrics(res.record, ref, kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
         sim = batch.sims[k]
-        if getattr(load, "model", None) is not None and load.model is not sim.model:
+        own = getattr(load, "model", None) or getattr(getattr(load, "inner", None), "model", None)  # a TruckLoad's
+        if own is not None and own is not sim.model:
             sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it, as run_task measures
-            sim.model = load.model
-        if shared.margins:
-            add_tipping_margin(m, res.record, sim)
+            sim.model = own
+        if shared.margins or task is TASK_KINDS["truck_loading"]:  # one of the truck cycle's own numbers
+            task.tipping_margin(m, res.record, sim, load)  # run_task's (a truck cycle's with its bucket loaded)
         if res.record.n_samples >= 2:  # the kind's numbers (a dig run's: its fields, fill, energy; run_task's)
             m.update(task.finish(res.record, ref, load, wall))
         if res.error:

@@ -31,7 +31,8 @@ import numpy as np
 
 from ..errors import UserError
 from ..fileio import read_toml
-from ..identification.swing import load_swing_model, opening_command
+from ..identification.swing import load_swing_model
+from ..plant import kernel as kn
 from ..paths import resolve_control_file
 
 _KEYS = {"name", "description", "rate_hz", "kp", "kv", "speed_per_command", "tuned_on", "plants",
@@ -116,31 +117,40 @@ class SwingController:
         self.ref = math.nan
         self.dhat = math.nan
         self.dob = None
+        nx = 0
+        z = np.zeros(0)
+        self.Phi, self.Gy, self.Gu, self.C, self.Dy = np.zeros((0, 0)), z, z, z, 0.0
         if design.dob_bandwidth_rad_s > 0:
             from .dob import classical_dob, discretise
 
             d = discretise(classical_dob(load_swing_model(design.plants), design.dob_bandwidth_rad_s, design.dob_order),
                            design.period)
-            self.dob = (d.Phi, d.Gy[:, 0].copy(), d.Gu[:, 0].copy(), d.C[0].copy(), d.Dy)
-            self.xi = np.zeros(d.Phi.shape[0])
+            self.Phi = np.ascontiguousarray(d.Phi, dtype=float)
+            self.Gy, self.Gu = d.Gy[:, 0].copy(), d.Gu[:, 0].copy()
+            self.C, self.Dy = d.C[0].copy(), float(d.Dy)
+            self.dob = (self.Phi, self.Gy, self.Gu, self.C, self.Dy)
+            nx = self.Phi.shape[0]
+        self.xi = np.zeros(nx)
+        self._xn = np.zeros(nx)
+        self._out = np.zeros(2)
+        self._tab = np.zeros(1) if valve is None else np.ascontiguousarray(valve, dtype=float)
 
     def reset(self, t: float, psi: float) -> None:
         self.ref = math.nan
-        if self.dob is not None:
-            self.xi[:] = 0.0  # at rest, psi = 0: the DOB's steady state
+        self.xi[:] = 0.0  # at rest, psi = 0: the DOB's steady state
+
+    def reference_at(self, times) -> np.ndarray:
+        """(len(times), 2): the reference angle [rad] and rate [rad/s] the controller's step takes
+        at ``times`` [s] (held at the grid's ends; the batch engine's table of them)."""
+        times = np.asarray(times, dtype=float)
+        return np.stack([np.interp(times, self.t, self.psi_ref), np.interp(times, self.t, self.psi_dot_ref)], axis=1)
 
     def step(self, t: float, psi: float, psi_dot: float, p_a: float, p_b: float) -> float:
         r = float(np.interp(t, self.t, self.psi_ref))
         rd = float(np.interp(t, self.t, self.psi_dot_ref))
         self.ref = r
-        v = rd + self.kp * (r - psi)
-        u = v * self.inv_kv + self.kv * (v - psi_dot)
+        kn.swing_control(r, rd, float(psi), float(psi_dot), self.kp, self.inv_kv, self.kv, self.Phi, self.Gy, self.Gu,
+                         self.C, self.Dy, self.xi, self._xn, self.valve is not None, self._tab, self._out)
         if self.dob is not None:
-            Phi, Gy, Gu, C, Dy = self.dob
-            d = float(C @ self.xi) + Dy * psi
-            u = min(1.0, max(-1.0, u - d))
-            self.xi = Phi @ self.xi + Gy * psi + Gu * u
-            self.dhat = d
-        if self.valve is not None:
-            return opening_command(u, self.valve)
-        return min(1.0, max(-1.0, u))
+            self.dhat = float(self._out[1])
+        return float(self._out[0])

@@ -161,16 +161,16 @@ def task_kind(scn: dict) -> LineTask:
 
 #: the record fields a dig run's metrics read beyond ``metrics.METRIC_FIELDS`` (the supply energy)
 DIG_METRIC_FIELDS = ("spool", "q1", "q2", "p_supply", "q_pump")
+#: and a truck-loading cycle's (``truck_loading.truck_metrics``; a swing batch keeps its swing fields whole)
+TRUCK_METRIC_FIELDS = ("pump_power",)
 
 
 def single_loop_only(scn: dict) -> bool:
-    """Whether a case runs on the single-run loop even for our controllers: the truck-loading
-    cycle (the batch engine has no swing) and a dig cycle with ``soil.estimate`` (its estimate
-    replays the run on the run's own simulator); every other dig case runs on the batch engine
-    (``plant.batch.DigMembers``)."""
-    if task_kind(scn) is TASK_KINDS["truck_loading"]:
-        return True
-    if task_kind(scn) is not TASK_KINDS["dig"]:
+    """Whether a case runs on the single-run loop even for our controllers: a dig or
+    truck-loading cycle with ``soil.estimate`` (its estimate replays the run on the run's own
+    simulator); every other dig case runs on the batch engine (``plant.batch.DigMembers``), the
+    truck-loading cycle with its swing too (``plant.batch.SwingMembers``)."""
+    if task_kind(scn) is TASK_KINDS["line"]:
         return False
     return bool((scn.get("soil") or {}).get("estimate", False))
 
