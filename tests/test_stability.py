@@ -77,3 +77,56 @@ def test_the_task_reports_it():
 def test_the_paper_plant_has_none():
     sim = Simulator(load_params("paper"))
     assert tipping_margin(sim, sim.home_q) is None
+
+
+def _margins_python(sim, Q, F, swing):
+    """The margin of each row by the Python bindings: ``linkage.close_loop`` (its Newton on
+    numpy's solve) and MuJoCo's kinematics, every edge at the row's swing angle (the module
+    docstring's moments, written out again)."""
+    import math
+
+    import mujoco
+
+    from excavator_mj.plant.linkage import close_loop
+
+    m, info = sim.model, sim.info
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    base = m.body("base").id
+    weight = float(np.linalg.norm(m.opt.gravity)) * float(m.body_subtreemass[base])
+    edges = [(m.site(name).id, axis, sign) for name, axis, sign in
+             (("tipping_front", 0, 1.0), ("tipping_rear", 0, -1.0), ("tipping_left", 1, 1.0), ("tipping_right", 1, -1.0))]
+    out = []
+    for q, (fx, fz), psi in zip(Q, F, swing):
+        d.qpos[list(info.joint_qpos)] = q
+        d.qpos[info.swing_qpos] = 0.0
+        close_loop(m, d, info.linkage)  # from the reference pose every row: no warm start
+        d.qpos[info.swing_qpos] = psi
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        g, p = d.subtree_com[base], d.site_xpos[info.tip_site]
+        worst = math.inf
+        for site, axis, sign in edges:
+            e = d.site_xpos[site]
+            stab = sign * weight * (e[axis] - g[axis])
+            load = sign * ((p[2] - e[2]) * fx - (p[0] - e[0]) * fz) if axis == 0 else sign * (-(p[1] - e[1]) * fz)
+            worst = min(worst, (stab - load) / stab)
+        out.append(worst)
+    return np.array(out)
+
+
+def test_the_compiled_rows_equal_the_python_closure_on_a_swinging_machine():
+    """``tipping_margins``' compiled loop (its own Newton, warm from row to row) against the Python
+    closure from the reference pose at every row, over a bucket sweep of 160 deg in 2 deg steps
+    (the warm start and the continuation both used), swung 0-180 deg under a changing tip force."""
+    sim = Simulator(load_params("machine", {"plant.model": "machine_swing"}))
+    lo, hi = sim.info.joint_range[2]
+    n = 81
+    Q = np.stack([np.full(n, 0.5), np.full(n, -1.6), np.linspace(lo + 0.05, hi - 0.05, n)], axis=1)
+    Q[40:44, 2] += np.radians([0.0, 20.0, -15.0, 30.0])  # jumps beyond a continuation step: a cold closure
+    F = np.stack([np.linspace(-2e4, 2e4, n), np.linspace(-4e4, 1e4, n)], axis=1)
+    swing = np.linspace(0.0, np.pi, n)
+    rows = tipping_margins(sim, Q, F, swing=swing)
+    ref = _margins_python(sim, Q, F, swing)
+    np.testing.assert_allclose(rows, ref, rtol=1e-9, atol=1e-12)
+    assert np.all(np.isfinite(rows)) and rows.min() < 0.9

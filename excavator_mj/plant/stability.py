@@ -28,9 +28,14 @@ from __future__ import annotations
 import math
 
 import mujoco
+import numba
 import numpy as np
+from numba import types
 
-from .linkage import CONTINUATION_STEP, close_loop
+from ..errors import UserError
+from . import batch_loop as _bl  # noqa: F401  (loads the MuJoCo library the compiled kinematics link to)
+from . import kernel as kn
+from .linkage import CLOSURE_ITER, CLOSURE_TOL, CONTINUATION_STEP
 
 
 def has_edges(m: mujoco.MjModel) -> bool:
@@ -47,52 +52,150 @@ def tipping_margin(sim, q, f_tip=(0.0, 0.0)) -> float | None:
 def tipping_margins(sim, Q, F, every: int = 1, swing=None) -> np.ndarray | None:
     """The tipping margin along a run: poses ``Q`` (n, 3) [rad], tip forces ``F`` (n, 2) [N],
     every ``every``-th row (the others NaN), at swing angles ``swing`` (n,) [rad] on a model
-    with the swing (module docstring). The linkage is closed from the previous row."""
+    with the swing (module docstring). The linkage is closed from the previous row
+    (``linkage.close_loop``'s Newton and continuation, compiled: :func:`_margins`)."""
     m = sim.model
     if not has_edges(m):
         return None
     d = mujoco.MjData(m)
     info = sim.info
-    front, rear = m.site("tipping_front").id, m.site("tipping_rear").id
+    Q = np.ascontiguousarray(Q, dtype=float).reshape(-1, 3)
+    F = np.ascontiguousarray(F, dtype=float).reshape(-1, 2)
+    n = len(Q)
+    out = np.full(n, math.nan)
+    sides = swing is not None and info.swing
+    sw = np.ascontiguousarray(swing, dtype=float) if sides else np.zeros(n)
+    edges = np.array([m.site("tipping_front").id, m.site("tipping_rear").id,
+                      m.site("tipping_left").id if sides else -1, m.site("tipping_right").id if sides else -1],
+                     dtype=np.int64)
+    link = info.linkage
+    lk = (np.array([link.end_site, link.pin_site, *link.qpos, *link.dof, link.bucket_qpos], dtype=np.int64)
+          if link is not None else np.full(7, -1, dtype=np.int64))
     base = m.body("base").id
-    g = float(np.linalg.norm(m.opt.gravity))
-    weight = g * float(m.body_subtreemass[base])
-    out = np.full(len(Q), math.nan)
+    weight = float(np.linalg.norm(m.opt.gravity)) * float(m.body_subtreemass[base])
     d.qpos[:] = m.qpos0
-    last = None
-    sides = ()
-    if swing is not None and info.swing:
-        sides = ((m.site("tipping_left").id, 1.0), (m.site("tipping_right").id, -1.0))
-    for k in range(0, len(Q), every):
-        if not np.all(np.isfinite(Q[k])):
-            continue
-        d.qpos[list(info.joint_qpos)] = Q[k]
-        # warm from the last row when the bucket moved less than a continuation step since
-        near = last is not None and abs(Q[k][2] - last) < CONTINUATION_STEP
-        if sides:
-            d.qpos[info.swing_qpos] = 0.0  # the loop closes in the attachment's plane (x, z at swing 0)
-        close_loop(m, d, info.linkage, warm=near)
-        last = Q[k][2]
-        if sides:
-            d.qpos[info.swing_qpos] = swing[k]
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        xg = d.subtree_com[base][0]
-        p = d.site_xpos[info.tip_site]
-        fx, fz = F[k]
-        worst = math.inf
-        for site, sign in ((front, 1.0), (rear, -1.0)):
-            e = d.site_xpos[site]
-            stab = sign * weight * (e[0] - xg)
-            load = sign * ((p[2] - e[2]) * fx - (p[0] - e[0]) * fz)
-            margin = (stab - load) / stab if stab > 0 else -math.inf
-            worst = min(worst, margin)
-        yg = d.subtree_com[base][1]
-        for site, sign in sides:  # the tracks' sides: the same moments in y (F_y = 0)
-            e = d.site_xpos[site]
-            stab = sign * weight * (e[1] - yg)
-            load = sign * (-(p[1] - e[1]) * fz)
-            margin = (stab - load) / stab if stab > 0 else -math.inf
-            worst = min(worst, margin)
-        out[k] = worst
+    jac = np.zeros((3, m.nv))
+    fail = np.full(2, math.nan)
+    _margins(m._address, d._address, d.qpos, m.qpos0, d.site_xpos, d.subtree_com, jac, jac.ctypes.data, Q, F,
+             max(1, int(every)), sw, np.asarray(info.joint_qpos, dtype=np.int64), info.swing_qpos, info.tip_site, edges,
+             lk, base, weight, out, fail)
+    if fail[0] == fail[0]:
+        raise UserError(f"bucket: the bucket linkage cannot close at {math.degrees(fail[1]):.2f} deg "
+                        "(links too short or past a dead centre: models/machine.xml, tools/machine_geometry.py)")
     return out
+
+
+_mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
+_mj_comPos = types.ExternalFunction("mj_comPos", types.void(types.intp, types.intp))
+_mj_jacSite = types.ExternalFunction("mj_jacSite", types.void(types.intp, types.intp, types.intp, types.intp,
+                                                             types.int32))
+
+
+@numba.njit(**kn._JIT)
+def _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+    """``linkage._newton`` on the model ``mp`` / data ``dp`` (addresses; ``qpos``, ``site_xpos``
+    views of the data, ``jac`` (3, nv) scratch at ``jac_addr``): Newton on the loop closure's
+    x-z residual over the linkage's two angles, the 2 x 2 step by elimination with partial
+    pivoting. True when it closed."""
+    end, pin, a0, a1, c0, c1 = lk[0], lk[1], lk[2], lk[3], lk[4], lk[5]
+    for _ in range(CLOSURE_ITER):
+        _mj_kinematics(mp, dp)
+        rx = site_xpos[end, 0] - site_xpos[pin, 0]
+        rz = site_xpos[end, 2] - site_xpos[pin, 2]
+        if abs(rx) + abs(rz) < CLOSURE_TOL:
+            return True
+        _mj_comPos(mp, dp)
+        _mj_jacSite(mp, dp, jac_addr, 0, end)
+        j00, j01, j10, j11 = jac[0, c0], jac[0, c1], jac[2, c0], jac[2, c1]
+        if abs(j10) > abs(j00):  # pivot on the larger of the first column
+            j00, j01, j10, j11, rx, rz = j10, j11, j00, j01, rz, rx
+        if j00 == 0.0:
+            return False
+        f = j10 / j00
+        u11 = j11 - f * j01
+        if u11 == 0.0:
+            return False
+        s1 = (rz - f * rx) / u11
+        s0 = (rx - j01 * s1) / j00
+        qpos[a0] -= s0
+        qpos[a1] -= s1
+        if not (np.isfinite(qpos[a0]) and np.isfinite(qpos[a1])):
+            return False
+    _mj_kinematics(mp, dp)
+    rx = site_xpos[end, 0] - site_xpos[pin, 0]
+    rz = site_xpos[end, 2] - site_xpos[pin, 2]
+    return abs(rx) + abs(rz) < 1e-9
+
+
+@numba.njit(**kn._JIT)
+def _close(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, warm, fail):
+    """``linkage.close_loop`` (warm from the angles in ``qpos``, else the continuation from the
+    model's reference pose); false, with ``fail[1]`` the bucket angle it stopped at, when it
+    cannot close."""
+    a0, a1, bq = lk[2], lk[3], lk[6]
+    if warm:
+        s0, s1 = qpos[a0], qpos[a1]
+        if _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+            return True
+        qpos[a0], qpos[a1] = s0, s1
+    target = qpos[bq]
+    ref = qpos0[bq]
+    steps = max(1, int(math.ceil(abs(target - ref) / CONTINUATION_STEP)))
+    qpos[a0], qpos[a1] = qpos0[a0], qpos0[a1]
+    for k in range(1, steps + 1):
+        qpos[bq] = ref + (target - ref) * k / steps
+        if not _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+            fail[1] = qpos[bq]
+            return False
+    qpos[bq] = target
+    return True
+
+
+@numba.njit(**kn._JIT)
+def _margins(mp, dp, qpos, qpos0, site_xpos, subtree_com, jac, jac_addr, Q, F, every, swing, jq, sq, tip, edges, lk,
+             base, weight, out, fail):
+    """:func:`tipping_margins`' rows (the module docstring's moments): ``edges`` the front, rear
+    (and, on a swing model, left and right: else -1) edge sites, ``lk`` the linkage's sites and
+    addresses (-1: none); a row whose loop cannot close sets ``fail`` (its row, the angle)."""
+    last = 0.0
+    have_last = False
+    sides = edges[2] >= 0
+    for k in range(0, Q.shape[0], every):
+        if not (np.isfinite(Q[k, 0]) and np.isfinite(Q[k, 1]) and np.isfinite(Q[k, 2])):
+            continue
+        for j in range(3):
+            qpos[jq[j]] = Q[k, j]
+        # warm from the last row when the bucket moved less than a continuation step since
+        near = have_last and abs(Q[k, 2] - last) < CONTINUATION_STEP
+        if sides:
+            qpos[sq] = 0.0  # the loop closes in the attachment's plane (x, z at swing 0)
+        if lk[0] >= 0 and not _close(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, near, fail):
+            fail[0] = k
+            return
+        last = Q[k, 2]
+        have_last = True
+        if sides:
+            qpos[sq] = swing[k]
+        _mj_kinematics(mp, dp)
+        _mj_comPos(mp, dp)
+        xg = subtree_com[base, 0]
+        yg = subtree_com[base, 1]
+        px, py, pz = site_xpos[tip, 0], site_xpos[tip, 1], site_xpos[tip, 2]
+        fx, fz = F[k, 0], F[k, 1]
+        worst = math.inf
+        for e in range(2):  # front (+), rear (-): moments about the edge lines along y
+            sign = 1.0 if e == 0 else -1.0
+            ex, ez = site_xpos[edges[e], 0], site_xpos[edges[e], 2]
+            stab = sign * weight * (ex - xg)
+            load = sign * ((pz - ez) * fx - (px - ex) * fz)
+            margin = (stab - load) / stab if stab > 0 else -math.inf
+            worst = min(worst, margin)
+        if sides:
+            for e in range(2, 4):  # left (+), right (-): the tracks' sides, the same moments in y (F_y = 0)
+                sign = 1.0 if e == 2 else -1.0
+                ey = site_xpos[edges[e], 1]
+                stab = sign * weight * (ey - yg)
+                load = sign * (-(py - ey) * fz)
+                margin = (stab - load) / stab if stab > 0 else -math.inf
+                worst = min(worst, margin)
+        out[k] = worst
