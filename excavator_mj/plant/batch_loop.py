@@ -25,18 +25,15 @@ loop never runs old kernels. ``KERNEL_LAYOUT`` below stays as a record of the la
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
-import mujoco
 import numba
 import numpy as np
-from llvmlite import binding as _llvm
-from numba import types
-from numba.extending import intrinsic
 
 from . import kernel as kn
-from .model import mujoco_library
 from . import terrain as tn
+from .mjc import f64 as _f64
+from .mjc import mj_step1 as _mj_step1
+from .mjc import mj_step2 as _mj_step2
 from .terrain import dig_step_filled
 
 FINISHED = 1  # status of a simulation that reached its duration (batch.FINISHED)
@@ -48,26 +45,6 @@ AD_QPOS, AD_QVEL, AD_TENLEN, AD_TENVEL, AD_TIP, AD_COM, AD_XFRC, AD_CTRL, AD_QAC
 NADDR = 9
 MJ_MAXVAL = 1e10  # mjMAXVAL: MuJoCo's bound on a sane acceleration (mj_checkAcc warns beyond it)
 
-
-_LIB = mujoco_library()
-if _LIB is None:
-    raise ImportError(f"the MuJoCo library is not in {Path(mujoco.__file__).parent}: the batch loop needs it")
-_llvm.load_library_permanently(str(_LIB))  # the compiled loop links to it by name
-_mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
-_mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
-
-
-@intrinsic
-def _f64(typingctx, address):
-    """The float64 array at ``address`` (an integer) as a pointer."""
-    if not isinstance(address, types.Integer):
-        return None
-    ptr = types.CPointer(types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(ptr))
-
-    return ptr(address), codegen
 
 
 def addresses(datas, tip_site, bucket_body, joint_qpos=None, joint_dof=None) -> np.ndarray:

@@ -20,9 +20,11 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numba
 import numpy as np
 
 from ..errors import UserError
+from . import mjc
 
 #: Newton tolerance on the loop closure [m] and its iteration limit
 CLOSURE_TOL = 1e-12
@@ -64,52 +66,93 @@ def residual(m, d, link: Linkage) -> np.ndarray:
     return d.site_xpos[link.end_site] - d.site_xpos[link.pin_site]
 
 
-def _newton(m, d, link: Linkage) -> bool:
-    a = list(link.qpos)
-    cols = list(link.dof)
-    for _ in range(CLOSURE_ITER):
-        mujoco.mj_kinematics(m, d)
-        r = residual(m, d, link)[[0, 2]]
-        if abs(r[0]) + abs(r[1]) < CLOSURE_TOL:
-            return True
-        mujoco.mj_comPos(m, d)
-        J = _site_jac(m, d, link.end_site)[[0, 2]][:, cols]
-        try:
-            step = np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            return False
-        d.qpos[a] -= step
-        if not np.all(np.isfinite(d.qpos[a])):
-            return False
-    mujoco.mj_kinematics(m, d)
-    r = residual(m, d, link)[[0, 2]]
-    return abs(r[0]) + abs(r[1]) < 1e-9
-
-
 def close_loop(m, d, link: Linkage | None, name: str = "bucket", warm: bool = False) -> None:
     """Set the linkage's angles so the loop closes at the bucket angle in ``d.qpos`` (Newton on
     the constraint, continued from the model's reference pose, where the loop is closed at zero
     angles, in steps of at most :data:`CONTINUATION_STEP`: always the model's assembly branch).
     ``warm``: first Newton from the linkage angles in ``d.qpos`` (closed at a bucket angle within
     a continuation step of this one: the same branch). Leaves the kinematics current. Raises
-    ``UserError`` naming the angle if it cannot close."""
+    ``UserError`` naming the angle if it cannot close. Compiled (:func:`close_compiled`: MuJoCo's
+    kinematics called from numba, no Python per Newton step)."""
     if link is None:
         return
+    fail = np.full(2, math.nan)
+    jac = np.zeros((3, m.nv))
+    if not close_compiled(m._address, d._address, d.qpos, m.qpos0, d.site_xpos, jac, jac.ctypes.data,
+                          link_array(link), warm, fail):
+        raise UserError(f"{name}: the bucket linkage cannot close at {math.degrees(fail[1]):.2f} deg "
+                        "(links too short or past a dead centre: models/machine.xml, tools/machine_geometry.py)")
+
+
+def link_array(link: Linkage | None) -> np.ndarray:
+    """The linkage as the compiled closure reads it: (end site, pin site, the two angles' qpos and
+    dof addresses, the bucket's qpos address), int64; all -1 for none."""
+    if link is None:
+        return np.full(7, -1, dtype=np.int64)
+    return np.array([link.end_site, link.pin_site, *link.qpos, *link.dof, link.bucket_qpos], dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def newton_compiled(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+    """Newton on the loop closure's x-z residual x_E - x_D over the linkage's two angles, on the
+    model ``mp`` / data ``dp`` (addresses; ``qpos``, ``site_xpos`` views of the data, ``jac``
+    (3, nv) scratch at ``jac_addr``, ``lk`` :func:`link_array`): the 2 x 2 step by elimination
+    with partial pivoting (LAPACK's ``gesv`` does the same, rounding in its own order: a closed
+    pose differs from numpy's solve in the last bits, 1.6e-15 rad at most over the bucket's
+    range), to :data:`CLOSURE_TOL` within :data:`CLOSURE_ITER` steps. True when it closed."""
+    end, pin, a0, a1, c0, c1 = lk[0], lk[1], lk[2], lk[3], lk[4], lk[5]
+    for _ in range(CLOSURE_ITER):
+        mjc.mj_kinematics(mp, dp)
+        rx = site_xpos[end, 0] - site_xpos[pin, 0]
+        rz = site_xpos[end, 2] - site_xpos[pin, 2]
+        if abs(rx) + abs(rz) < CLOSURE_TOL:
+            return True
+        mjc.mj_comPos(mp, dp)
+        mjc.mj_jacSite(mp, dp, jac_addr, 0, end)
+        j00, j01, j10, j11 = jac[0, c0], jac[0, c1], jac[2, c0], jac[2, c1]
+        if abs(j10) > abs(j00):  # pivot on the larger of the first column
+            j00, j01, j10, j11, rx, rz = j10, j11, j00, j01, rz, rx
+        if j00 == 0.0:
+            return False
+        f = j10 / j00
+        u11 = j11 - f * j01
+        if u11 == 0.0:
+            return False
+        s1 = (rz - f * rx) / u11
+        s0 = (rx - j01 * s1) / j00
+        qpos[a0] -= s0
+        qpos[a1] -= s1
+        if not (np.isfinite(qpos[a0]) and np.isfinite(qpos[a1])):
+            return False
+    mjc.mj_kinematics(mp, dp)
+    rx = site_xpos[end, 0] - site_xpos[pin, 0]
+    rz = site_xpos[end, 2] - site_xpos[pin, 2]
+    return abs(rx) + abs(rz) < 1e-9
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def close_compiled(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, warm, fail):
+    """:func:`close_loop` on addresses and views (:func:`newton_compiled`'s arguments, ``qpos0``
+    the model's reference pose): warm from the angles in ``qpos``, else (or when that fails) the
+    continuation from the reference pose; false, with ``fail[1]`` the bucket angle it stopped at,
+    when it cannot close."""
+    a0, a1, bq = lk[2], lk[3], lk[6]
     if warm:
-        saved = d.qpos[list(link.qpos)].copy()
-        if _newton(m, d, link):
-            return
-        d.qpos[list(link.qpos)] = saved
-    target = float(d.qpos[link.bucket_qpos])
-    ref = float(m.qpos0[link.bucket_qpos])
+        s0, s1 = qpos[a0], qpos[a1]
+        if newton_compiled(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+            return True
+        qpos[a0], qpos[a1] = s0, s1
+    target = qpos[bq]
+    ref = qpos0[bq]
     steps = max(1, int(math.ceil(abs(target - ref) / CONTINUATION_STEP)))
-    d.qpos[list(link.qpos)] = m.qpos0[list(link.qpos)]
+    qpos[a0], qpos[a1] = qpos0[a0], qpos0[a1]
     for k in range(1, steps + 1):
-        d.qpos[link.bucket_qpos] = ref + (target - ref) * k / steps
-        if not _newton(m, d, link):
-            raise UserError(f"{name}: the bucket linkage cannot close at {math.degrees(d.qpos[link.bucket_qpos]):.2f} deg "
-                            "(links too short or past a dead centre: models/machine.xml, tools/machine_geometry.py)")
-    d.qpos[link.bucket_qpos] = target
+        qpos[bq] = ref + (target - ref) * k / steps
+        if not newton_compiled(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
+            fail[1] = qpos[bq]
+            return False
+    qpos[bq] = target
+    return True
 
 
 def chain_map(m, d, link: Linkage | None, joint_dof) -> np.ndarray:

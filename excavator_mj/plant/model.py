@@ -22,6 +22,7 @@ import numpy as np
 from .. import JOINTS
 from ..errors import UserError
 from .linkage import CONTINUATION_STEP, Linkage, chain_map, close_loop
+from .mjc import mujoco_library
 from .params import Params, default_params
 from ..paths import models_dir
 
@@ -221,17 +222,6 @@ def mujoco_profiler_off() -> bool:
         return False
     slot.value = None
     return True
-
-
-def mujoco_library() -> Path | None:
-    """The MuJoCo shared library inside the installed ``mujoco`` package (the bindings' own),
-    or None if it is not there (an unusual build)."""
-    folder = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
-        found = sorted(folder.glob(pattern))
-        if found:
-            return found[0]
-    return None
 
 
 @functools.lru_cache(maxsize=1)

@@ -30,12 +30,11 @@ import math
 import mujoco
 import numba
 import numpy as np
-from numba import types
 
 from ..errors import UserError
-from . import batch_loop as _bl  # noqa: F401  (loads the MuJoCo library the compiled kinematics link to)
 from . import kernel as kn
-from .linkage import CLOSURE_ITER, CLOSURE_TOL, CONTINUATION_STEP
+from . import mjc
+from .linkage import CONTINUATION_STEP, close_compiled, link_array
 
 
 def has_edges(m: mujoco.MjModel) -> bool:
@@ -53,7 +52,7 @@ def tipping_margins(sim, Q, F, every: int = 1, swing=None) -> np.ndarray | None:
     """The tipping margin along a run: poses ``Q`` (n, 3) [rad], tip forces ``F`` (n, 2) [N],
     every ``every``-th row (the others NaN), at swing angles ``swing`` (n,) [rad] on a model
     with the swing (module docstring). The linkage is closed from the previous row
-    (``linkage.close_loop``'s Newton and continuation, compiled: :func:`_margins`)."""
+    (``linkage.close_compiled``, from row to row: :func:`_margins`)."""
     m = sim.model
     if not has_edges(m):
         return None
@@ -68,9 +67,7 @@ def tipping_margins(sim, Q, F, every: int = 1, swing=None) -> np.ndarray | None:
     edges = np.array([m.site("tipping_front").id, m.site("tipping_rear").id,
                       m.site("tipping_left").id if sides else -1, m.site("tipping_right").id if sides else -1],
                      dtype=np.int64)
-    link = info.linkage
-    lk = (np.array([link.end_site, link.pin_site, *link.qpos, *link.dof, link.bucket_qpos], dtype=np.int64)
-          if link is not None else np.full(7, -1, dtype=np.int64))
+    lk = link_array(info.linkage)
     base = m.body("base").id
     weight = float(np.linalg.norm(m.opt.gravity)) * float(m.body_subtreemass[base])
     d.qpos[:] = m.qpos0
@@ -83,72 +80,6 @@ def tipping_margins(sim, Q, F, every: int = 1, swing=None) -> np.ndarray | None:
         raise UserError(f"bucket: the bucket linkage cannot close at {math.degrees(fail[1]):.2f} deg "
                         "(links too short or past a dead centre: models/machine.xml, tools/machine_geometry.py)")
     return out
-
-
-_mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
-_mj_comPos = types.ExternalFunction("mj_comPos", types.void(types.intp, types.intp))
-_mj_jacSite = types.ExternalFunction("mj_jacSite", types.void(types.intp, types.intp, types.intp, types.intp,
-                                                             types.int32))
-
-
-@numba.njit(**kn._JIT)
-def _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
-    """``linkage._newton`` on the model ``mp`` / data ``dp`` (addresses; ``qpos``, ``site_xpos``
-    views of the data, ``jac`` (3, nv) scratch at ``jac_addr``): Newton on the loop closure's
-    x-z residual over the linkage's two angles, the 2 x 2 step by elimination with partial
-    pivoting. True when it closed."""
-    end, pin, a0, a1, c0, c1 = lk[0], lk[1], lk[2], lk[3], lk[4], lk[5]
-    for _ in range(CLOSURE_ITER):
-        _mj_kinematics(mp, dp)
-        rx = site_xpos[end, 0] - site_xpos[pin, 0]
-        rz = site_xpos[end, 2] - site_xpos[pin, 2]
-        if abs(rx) + abs(rz) < CLOSURE_TOL:
-            return True
-        _mj_comPos(mp, dp)
-        _mj_jacSite(mp, dp, jac_addr, 0, end)
-        j00, j01, j10, j11 = jac[0, c0], jac[0, c1], jac[2, c0], jac[2, c1]
-        if abs(j10) > abs(j00):  # pivot on the larger of the first column
-            j00, j01, j10, j11, rx, rz = j10, j11, j00, j01, rz, rx
-        if j00 == 0.0:
-            return False
-        f = j10 / j00
-        u11 = j11 - f * j01
-        if u11 == 0.0:
-            return False
-        s1 = (rz - f * rx) / u11
-        s0 = (rx - j01 * s1) / j00
-        qpos[a0] -= s0
-        qpos[a1] -= s1
-        if not (np.isfinite(qpos[a0]) and np.isfinite(qpos[a1])):
-            return False
-    _mj_kinematics(mp, dp)
-    rx = site_xpos[end, 0] - site_xpos[pin, 0]
-    rz = site_xpos[end, 2] - site_xpos[pin, 2]
-    return abs(rx) + abs(rz) < 1e-9
-
-
-@numba.njit(**kn._JIT)
-def _close(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, warm, fail):
-    """``linkage.close_loop`` (warm from the angles in ``qpos``, else the continuation from the
-    model's reference pose); false, with ``fail[1]`` the bucket angle it stopped at, when it
-    cannot close."""
-    a0, a1, bq = lk[2], lk[3], lk[6]
-    if warm:
-        s0, s1 = qpos[a0], qpos[a1]
-        if _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
-            return True
-        qpos[a0], qpos[a1] = s0, s1
-    target = qpos[bq]
-    ref = qpos0[bq]
-    steps = max(1, int(math.ceil(abs(target - ref) / CONTINUATION_STEP)))
-    qpos[a0], qpos[a1] = qpos0[a0], qpos0[a1]
-    for k in range(1, steps + 1):
-        qpos[bq] = ref + (target - ref) * k / steps
-        if not _newton(mp, dp, qpos, site_xpos, jac, jac_addr, lk):
-            fail[1] = qpos[bq]
-            return False
-    qpos[bq] = target
-    return True
 
 
 @numba.njit(**kn._JIT)
@@ -169,15 +100,15 @@ def _margins(mp, dp, qpos, qpos0, site_xpos, subtree_com, jac, jac_addr, Q, F, e
         near = have_last and abs(Q[k, 2] - last) < CONTINUATION_STEP
         if sides:
             qpos[sq] = 0.0  # the loop closes in the attachment's plane (x, z at swing 0)
-        if lk[0] >= 0 and not _close(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, near, fail):
+        if lk[0] >= 0 and not close_compiled(mp, dp, qpos, qpos0, site_xpos, jac, jac_addr, lk, near, fail):
             fail[0] = k
             return
         last = Q[k, 2]
         have_last = True
         if sides:
             qpos[sq] = swing[k]
-        _mj_kinematics(mp, dp)
-        _mj_comPos(mp, dp)
+        mjc.mj_kinematics(mp, dp)
+        mjc.mj_comPos(mp, dp)
         xg = subtree_com[base, 0]
         yg = subtree_com[base, 1]
         px, py, pz = site_xpos[tip, 0], site_xpos[tip, 1], site_xpos[tip, 2]
