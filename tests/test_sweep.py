@@ -215,8 +215,8 @@ def test_a_sweep_cannot_vary_the_task_kind(tmp_path, capsys):
 
 def test_the_truck_study_as_a_sweep_carries_the_truck_metrics(tmp_path):
     """examples/sweep_truck_study.toml cut to one draw and one controller: its row carries the dig
-    and the truck metrics, equal to ``run_task``'s for the same scenario (single runs: the batch
-    engine has no swing)."""
+    and the truck metrics, equal to ``run_task``'s for the same scenario (the sweep's on the batch
+    engine with its swing, ``run_task``'s on the Python loop)."""
     from pathlib import Path
 
     from excavator_mj.studies.sweep import DIG_METRICS, TRUCK_METRICS, columns, scenario_of

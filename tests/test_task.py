@@ -139,7 +139,7 @@ def test_reproduce_writes_everything_and_reaches_the_targets(tmp_path):
     (out / "identification" / "boom_fig4_experiment.png").write_bytes(b"an earlier run's figure")
     (out / "notes.txt").write_text("the user's own")
     # the studies: tests/test_studies.py; the soil study with 2 draws per controller (its numbers: tests/test_batch_dig.py)
-    r = _cli("reproduce", "--out", str(out), "--no-studies", "--soil-n", "2", cwd=tmp_path)
+    r = _cli("reproduce", "--out", str(out), "--no-studies", "--soil-n", "2", "--truck-n", "1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr + r.stdout
     assert "reusing" in r.stdout and "the shipped one" in r.stdout
     written = {"fig12_boom.png", "fig12_arm.png", "fig12_bucket.png", "fig13_tip_path.png",
@@ -173,6 +173,11 @@ def test_reproduce_writes_everything_and_reaches_the_targets(tmp_path):
     assert [x["controller"] for x in trucks] == ["p+ff", "p+ff+dob", "p+ff+hinf-dob"]
     assert all(x["dumped_mass_kg"] > 0.95 * x["fill_mass_kg"] > 500 and x["plant"] == "machine" for x in trucks)
     assert "## The truck-loading cycle on the 20 t machine" in (out / "report.md").read_text()
+    # its study over the soil study's first draw (--truck-n 1), on the batch engine with the swing
+    ts = m["truck_study"]
+    assert ts["n_per_kind"] == 1 and not ts["failed"] and set(ts["kinds"]) == {"p+ff", "p+ff+dob", "p+ff+hinf-dob"}
+    assert all(ts["per_kind"][k]["dumped_mass_kg"]["n"] == 1 for k in ts["kinds"])
+    assert "over the soil study's draws (`--truck-n 1`)" in (out / "report.md").read_text()
     for name in ("fig_dig_tip_path.png", "fig_dig_soil_force.png", "fig_dig_tip_error.png"):
         assert (out / name).is_file(), name
     assert all(x["warnings"] == [] for x in m["runs"])

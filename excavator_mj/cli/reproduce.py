@@ -73,6 +73,8 @@ def _plot(fn, *args, **kw) -> None:
 #: the digging section's soil study: cycles per controller by default (docs/soil.md: 200 take
 #: 74 s wall, 102 s CPU on the 2 cores alone, beyond reproduce's 90 s; 30 take about 11 s)
 SOIL_N = 30
+#: truck-loading cycles per controller in reproduce's truck study by default (--truck-n)
+TRUCK_N = 5
 
 #: largest robustness study (N x 3 controllers runs, about 0.04 s each on 2 cores: 1e5 is some 3 hours)
 MAX_STUDIES_N = 100_000
@@ -91,9 +93,10 @@ def add_arguments(p) -> None:
     p.add_argument("--no-dig", action="store_true",
                    help="skip the digging section (every controller on the dig cycle in loam and clay, the soil study, "
                         "the truck-loading cycle)")
-    p.add_argument("--truck-n", type=int, default=0, metavar="N",
-                   help="truck-loading cycles per controller over the soil study's draws (default 0: the nominal "
-                        "cycle only; single runs of about 2-3 s CPU each, so 20 add some 2-3 minutes)")
+    p.add_argument("--truck-n", type=int, default=TRUCK_N, metavar="N",
+                   help=f"truck-loading cycles per controller over the soil study's draws (default {TRUCK_N}, within "
+                        f"reproduce's time budget; on the batch engine, about 0.8 s CPU each: 20, docs/machine.md's "
+                        f"study, add some 25 s on 2 cores; 0: the nominal cycle only)")
     p.add_argument("--soil-n", type=int, default=SOIL_N, metavar="N",
                    help=f"dig cycles per controller in the digging section's soil study on the 20 t machine "
                         f"(default {SOIL_N}, within reproduce's time budget; 200: the study of docs/soil.md, about "
@@ -219,8 +222,8 @@ TRUCK_KINDS = ("p+ff", "p+ff+dob", "p+ff+hinf-dob")
 def _dig_studies(soil_n: int, truck_n: int = 0) -> tuple[dict, dict | None, list, dict | None]:
     """The digging section's runs: every controller kind on the dig cycle in loam and clay, the
     soil study on the 20 t machine (``soil_n`` cycles per controller; 0: none), both on the batch
-    engine, then the truck-loading cycle on the machine with its swing (single runs: the batch
-    engine has no swing) with each of its DOB kinds and P + FF, and with ``truck_n`` > 0 that
+    engine, then the truck-loading cycle on the machine with its swing (the batch engine too, its
+    swing inside the loop) with each of its DOB kinds and P + FF, and with ``truck_n`` > 0 that
     cycle over the soil study's first ``truck_n`` draws (``run_truck_study``)."""
     from ..paths import scenarios_dir
     from ..studies.dig_study import run_dig_study, run_soil_study, run_truck_study
