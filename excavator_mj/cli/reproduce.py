@@ -243,7 +243,7 @@ def _digging(staged: Path, pending) -> tuple[dict, str]:
     from ..review.dig_figures import dig_figures, dig_markdown, soil_study_figure, soil_study_markdown
 
     t0 = time.perf_counter()
-    _say("[3d/4] digging: every controller kind on the dig cycle in loam and clay, and the soil study on the 20 t "
+    _say("[3e/4] digging: every controller kind on the dig cycle in loam and clay, and the soil study on the 20 t "
          "machine (run beside the other batch runs) ...")
     study, soil, trucks, truck_study = pending.result()
     _plot(dig_figures, study, staged)
@@ -521,7 +521,7 @@ def _studies(args, scn, dsum, staged: Path) -> tuple[dict, str]:
 
     t0 = time.perf_counter()
     n = args.studies_n
-    _say(f"[3e/4] studies on the batch engine: robustness ({n} Monte-Carlo plants x {len(ROBUSTNESS_CONTROLLERS)} "
+    _say(f"[3d/4] studies on the batch engine: robustness ({n} Monte-Carlo plants x {len(ROBUSTNESS_CONTROLLERS)} "
          "controllers) and the paper's conditions (8 load frequencies x 6 amplitudes x 2 controllers) ...")
 
     stage = {"total": None, "start": t0, "last": t0}
@@ -638,23 +638,36 @@ def _run(args, out: Path, scn, designs, t_start: float) -> int:
             _say(f"      ({k}/{len(planned)}) {r.label:32s} tip error max {_fmt_cm(m['tip_error_max_m']):>6s} cm, "
                  f"rms {_fmt_cm(m['tip_error_rms_m'])} cm" + (f"  [stopped: {r.error}]" if r.error else "")
                  + (f"  [warning: {'; '.join(m['warnings'])}]" if m.get("warnings") else ""))
+        # the paper task's figures and recording need its runs only: drawn and written beside the next sections
+        from ..review.figures import task_figures
+
+        _plot(task_figures, runs, staged.path)
+        rrd = None
+        if not args.no_rrd:
+            from concurrent.futures import ThreadPoolExecutor
+
+            writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recording")
+            rrd = writer.submit(recording.write_rrd, staged.path / "reproduce.rrd", [(r.label, r.record) for r in runs],
+                                scenario_text=json.dumps({k: v for k, v in scn.items() if not k.startswith("_")},
+                                                         indent=2),
+                                design_text=json.dumps(dsum, indent=2, default=float),
+                                recording_id="excavator_mj-reproduce", signal_rate_hz=args.rrd_rate)
+            writer.shutdown(wait=False)
 
         machine_metrics, machine_text = ({}, "")
         if not args.no_machine:
             machine_metrics, machine_text = _machine(scn, planned, runs, staged.path)
             real_metrics, real_text = _real_machine(scn, planned, staged.path)
             machine_metrics, machine_text = {**machine_metrics, **real_metrics}, machine_text + "\n" + real_text
-        dig_metrics, dig_text = ({}, "")
-        if not args.no_dig:
-            dig_metrics, dig_text = _digging(staged.path, digging)
+        # the studies before the digging's results: its thread goes on beside them (collected after)
         study_metrics, study_text = ({}, "")
         if not args.no_studies:
             study_metrics, study_text = _studies(args, scn, dsum, staged.path)
+        dig_metrics, dig_text = ({}, "")
+        if not args.no_dig:
+            dig_metrics, dig_text = _digging(staged.path, digging)
 
         _say("[4/4] outputs: figures, report, metrics, recording ...")
-        from ..review.figures import task_figures
-
-        _plot(task_figures, runs, staged.path)
         finished = [r for r in runs if not r.error] or runs  # a run that stopped early cannot be best
         best = min(finished, key=lambda r: r.metrics["tip_error_max_m"])
         metrics = {
@@ -670,11 +683,8 @@ def _run(args, out: Path, scn, designs, t_start: float) -> int:
         write_text(staged.path / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True, default=float) + "\n")
         write_text(staged.path / "report.md", report(scn, runs, dsum, best) + ("\n" + machine_text if machine_text else "")
                    + ("\n" + dig_text if dig_text else "") + ("\n" + study_text if study_text else ""))
-        if not args.no_rrd:
-            recording.write_rrd(staged.path / "reproduce.rrd", [(r.label, r.record) for r in runs],
-                                scenario_text=json.dumps({k: v for k, v in scn.items() if not k.startswith("_")}, indent=2),
-                                design_text=json.dumps(dsum, indent=2, default=float), recording_id="excavator_mj-reproduce",
-                                signal_rate_hz=args.rrd_rate)
+        if rrd is not None:
+            rrd.result()  # the recording written (its failure stops here, before anything is committed)
         _PLOT.wait()  # every figure drawn (a figure's failure stops here, before anything is committed)
         stopped = [r for r in runs if r.error]
         if stopped:  # a failed job never replaces a good output: it goes beside it
