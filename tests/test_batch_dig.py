@@ -12,7 +12,7 @@ from excavator_mj.errors import UserError
 from excavator_mj.plant.batch import BatchSimulator
 from excavator_mj.studies.batch_runner import run_tasks
 from excavator_mj.task.kinds import build_dig_load
-from excavator_mj.task.runner import build_reference, run_task
+from excavator_mj.task.runner import PYTHON_LOOP_ENV, build_reference, run_task
 from excavator_mj.task.scenario import load_scenario, scenario_params
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,12 +42,13 @@ def _same(batch_run, single_run, atol=1e-9):
 
 
 @pytest.mark.parametrize("params, design", [(None, "tuned.toml"), ("machine", "machine.toml")])
-def test_a_dig_member_equals_its_single_run(params, design):
+def test_a_dig_member_equals_its_single_run(params, design, monkeypatch):
     loam = load_scenario(DIG, SHORT, params=params)
     clay = load_scenario(DIG, {**SHORT, "soil.preset": "clay"}, params=params)
     line = load_scenario(None, {"trajectory.duration": 0.5, "trajectory.hold": 0.0}, params=params)
     kind = "p+ff+hinf-dob"
     batch = run_tasks([(loam, kind, design), (clay, "p+ff", design), (line, kind, design)], nthread=1)
+    monkeypatch.setenv(PYTHON_LOOP_ENV, "1")  # the reference: Simulator.run's Python loop with the DigLoad's call
     _same(batch[0], run_task(loam, kind=kind, design=design))
     _same(batch[1], run_task(clay, kind="p+ff", design=design))
     # the line member beside the dig members: its batch record alone, bit for bit

@@ -13,7 +13,7 @@ from excavator_mj.paths import scenarios_dir
 from excavator_mj.plant.batch import BatchSession, BatchSimulator
 from excavator_mj.plant.params import load_params
 from excavator_mj.studies.batch_runner import run_tasks
-from excavator_mj.task.runner import run_task
+from excavator_mj.task.runner import PYTHON_LOOP_ENV, run_task
 from excavator_mj.task.scenario import load_scenario
 
 SCENARIO = scenarios_dir() / "truck_loading.toml"
@@ -28,7 +28,9 @@ def runs():
     line = load_scenario(None, {"trajectory.duration": 0.5, "trajectory.hold": 0.0}, params="machine")
     cases = [(base, "p+ff+hinf-dob", "machine.toml"), (line, "p+ff", "machine.toml"), (dob, "p+ff", "machine.toml")]
     batch = run_tasks(cases, nthread=1)
-    single = [run_task(scn, kind=kind, design=design) for scn, kind, design in cases]
+    with pytest.MonkeyPatch.context() as mp:  # the reference: Simulator.run's Python loop, SwingDrive, TruckLoad
+        mp.setenv(PYTHON_LOOP_ENV, "1")
+        single = [run_task(scn, kind=kind, design=design) for scn, kind, design in cases]
     return batch, single
 
 

@@ -1,7 +1,8 @@
 """A single task run on the compiled loop (issue 21 item 2): ``run_task`` with our controller and a
-load tabulated in time goes to the batch engine with one member; its record equals
-``Simulator.run``'s Python loop bit for bit on the paper task, the 20 t machine and with noisy,
-delayed sensors, and so do its metrics; a diverging run keeps its partial record the same way."""
+load tabulated in time, or our dig cycle's or truck-loading cycle's soil and swing, goes to the
+batch engine with one member; its record equals ``Simulator.run``'s Python loop bit for bit on the
+paper task, the 20 t machine, with noisy, delayed sensors, on both dig cycles and the truck-loading
+cycle, and so do its metrics; a diverging run keeps its partial record the same way."""
 
 import numpy as np
 import pytest
@@ -33,6 +34,37 @@ def test_the_compiled_single_run_equals_the_python_loop(name, monkeypatch):
     for key in ("tip_error_max_m", "tip_error_rms_m", "joint_error_max_rad", "valve_saturation_fraction", "warnings"):
         assert compiled.metrics[key] == python.metrics[key], key
     assert {k: v for k, v in compiled.record.meta.items()} == python.record.meta
+
+
+SOIL_CASES = {
+    "20 t machine dig cycle, H-inf": ("dig_machine.toml", {}, "p+ff+hinf-dob"),
+    "paper dig cycle in clay, classical": ("dig.toml", {"soil.preset": "clay", "trajectory.hold": 0.0}, "p+ff+dob"),
+    "truck-loading cycle, P + FF": ("truck_loading.toml", {}, "p+ff"),
+}
+
+
+@pytest.mark.parametrize("name", list(SOIL_CASES))
+def test_a_dig_or_truck_single_run_on_the_compiled_loop_equals_the_python_loop(name, monkeypatch):
+    """Our soil (``DigLoad``, ``TruckLoad``) and swing controller inside the compiled loop:
+    every record field (the soil's, the swing's, the dump's) and every metric as the Python
+    loop's, the tipping margin on the bucket as the run left it."""
+    from excavator_mj.paths import scenarios_dir
+
+    file, over, kind = SOIL_CASES[name]
+    params = None if file == "dig.toml" else "machine"
+    make = lambda: load_scenario(scenarios_dir() / file, over, params=params)  # noqa: E731
+    compiled = run_task(make(), kind=kind)
+    monkeypatch.setenv(PYTHON_LOOP_ENV, "1")
+    python = run_task(make(), kind=kind)
+    assert compiled.error is None and python.error is None
+    assert set(compiled.record) == set(python.record)
+    for field in python.record:
+        assert np.array_equal(compiled.record[field], python.record[field], equal_nan=True), field
+    for key, v in python.metrics.items():
+        if key not in ("wall_time_s", "cpu_time_s", "real_time_factor_cpu"):
+            assert compiled.metrics[key] == v or (v != v and compiled.metrics[key] != compiled.metrics[key]), key
+    assert compiled.dig.cut_volume == python.dig.cut_volume > 0
+    assert np.array_equal(compiled.dig.terrain.h, python.dig.terrain.h)
 
 
 class _Crush:

@@ -27,13 +27,18 @@ def compile_kernels() -> None:
     sensed = load_scenario(None, {**short, "sensors.angle_noise": 1e-4, "sensors.latency": 0.002, "sensors.seed": 1})
     machine = machine_scenario(load_scenario(None, {}), "machine", duration=0.05)
     dig = load_scenario(scenarios_dir() / "dig.toml", {"trajectory.duration": 0.1})
-    for scn, kind in ((paper, "p+ff+hinf-dob"), (sensed, "p+ff+dob"), (machine, "p+ff+hinf-dob"), (dig, "p+ff")):
+    # the truck-loading cycle's swing, dump and tipping margin, its eight phases cut to 20 ms each
+    truck = load_scenario(scenarios_dir() / "truck_loading.toml", {"trajectory.durations": [0.02] * 8},
+                          params="machine")
+    for scn, kind in ((paper, "p+ff+hinf-dob"), (sensed, "p+ff+dob"), (machine, "p+ff+hinf-dob"), (dig, "p+ff"),
+                      (truck, "p+ff")):
         run_task(scn, kind=kind)  # the compiled single run (the batch loop at N = 1)
     old = os.environ.get(PYTHON_LOOP_ENV)
     os.environ[PYTHON_LOOP_ENV] = "1"  # the Python loop's per-step kernels
     try:
         run_task(paper, kind="p+ff")
         run_task(machine, kind="p+ff")
+        run_task(truck, kind="p+ff")  # the swing controller's kernel called from Python (SwingDrive)
     finally:
         if old is None:
             os.environ.pop(PYTHON_LOOP_ENV, None)

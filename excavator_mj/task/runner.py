@@ -4,6 +4,7 @@ between the line and the dig cycle is the scenario's task kind (``task/kinds.py`
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -142,13 +143,24 @@ def _vectorized_factory(factory, reference: JointReference, name: str):
 PYTHON_LOOP_ENV = "EXCAVATOR_MJ_PYTHON_LOOP"
 
 
-def compiled_loop(controller, f_ext) -> bool:
+def compiled_loop(controller, f_ext, swing=None) -> bool:
     """Whether a single run can go to the batch engine's compiled loop (issue 21 item 2): our
-    stacked controller (not a user's callable) and no load or one tabulated in time; the
-    Python loop stays for the rest (a user's controller, a state-dependent load such as
-    digging) and when ``EXCAVATOR_MJ_PYTHON_LOOP=1``."""
-    return (isinstance(controller, JointController) and (f_ext is None or hasattr(f_ext, "tabulate"))
-            and os.environ.get(PYTHON_LOOP_ENV) != "1")
+    stacked controller (not a user's callable); no load, one tabulated in time, or our dig
+    cycle's or truck-loading cycle's soil (``terrain.DigLoad``, ``truck_loading.TruckLoad``:
+    stepped inside the loop, ``plant.batch.DigMembers``) without ``soil.estimate``; no swing or
+    our swing controller. The Python loop stays for the rest (a user's controller or load, a
+    wrapped load, an open-loop swing command, the soil estimate that replays the run on its
+    simulator) and when ``EXCAVATOR_MJ_PYTHON_LOOP=1``."""
+    from ..plant.batch import _dig_part
+
+    if not isinstance(controller, JointController) or os.environ.get(PYTHON_LOOP_ENV) == "1":
+        return False
+    if swing is not None and not hasattr(swing, "reference_at"):
+        return False
+    if f_ext is None or hasattr(f_ext, "tabulate"):
+        return True
+    dig = _dig_part(f_ext)
+    return dig is not None and getattr(f_ext, "estimate_sim", None) is None
 
 
 def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, label: str | None = None,
@@ -195,13 +207,19 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
         record, error = res.record, res.error
         record.meta.pop("batch_index", None)
         record.meta["controller"] = name
-    elif compiled_loop(controller, f_ext):
-        # our controller and a load tabulated in time: the batch engine's compiled loop with one
-        # member, the same record bit for bit as Simulator.run's Python loop (tests/test_user_controller.py)
+    elif compiled_loop(controller, f_ext, swing):
+        # our controller and a load tabulated in time or our soil (and swing): the batch engine's compiled
+        # loop with one member, the same record bit for bit as Simulator.run's Python loop
+        # (tests/test_single_compiled.py, tests/test_batch_dig.py, tests/test_batch_truck.py)
         res = BatchSimulator.of(sim, 1, nthread=1).run([reference.duration], q0=[reference.theta[0]],
-                                                      controllers=[controller], loads=[f_ext], meta=[meta])[0]
+                                                      controllers=[controller], loads=[f_ext], meta=[meta],
+                                                      swings=[swing] if sim.info.swing else None)[0]
         record, error = res.record, res.error
         record.meta.pop("batch_index", None)
+        own = getattr(load, "model", None) or getattr(getattr(load, "inner", None), "model", None)
+        if own is not None and own is not sim.model:  # the member's own model: its bucket as the run left it
+            sim = copy.copy(sim)
+            sim.model = own
     else:
         try:
             record = sim.run(reference.duration, q0=reference.theta[0], controller=controller, f_ext=f_ext, meta=meta,
