@@ -83,8 +83,10 @@ def _gather(ad, status, qpos, qvel, ten_len, ten_vel, tip, com, any_load):
         for k in range(3):
             qpos[s, k] = a[k]
             qvel[s, k] = b[k]
+            ten_len[s, k] = c[k]
+            ten_vel[s, k] = e[k]
             tip[s, k] = f[k]
-        for k in range(ten_len.shape[1]):  # the cylinders' tendons (and a swing plant's motor, its fourth)
+        for k in range(3, ten_len.shape[1]):  # a swing plant's motor, its fourth tendon
             ten_len[s, k] = c[k]
             ten_vel[s, k] = e[k]
         if any_load:
@@ -114,7 +116,9 @@ def _finish_step(s, mptr, dptr, ad, forces, xfrc, any_load):
     """Member s's cylinder forces into its ctrl (and, with ``any_load``, its tip wrench into
     xfrc_applied), then ``mj_step2``; true when MuJoCo's state went bad (:func:`_unstable`)."""
     c = _f64(ad[s, AD_CTRL])
-    for k in range(forces.shape[1]):  # the cylinders' (and a swing plant's motor torque, its fourth)
+    for k in range(3):
+        c[k] = forces[s, k]
+    for k in range(3, forces.shape[1]):  # a swing plant's motor torque, its fourth
         c[k] = forces[s, k]
     if any_load:
         x = _f64(ad[s, AD_XFRC])
