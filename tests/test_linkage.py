@@ -11,6 +11,8 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from excavator_mj.errors import UserError
 from excavator_mj.plant.linkage import close_loop, residual
@@ -173,3 +175,26 @@ def test_warm_poses_along_a_path_equal_the_cold_ones(sim):
     cold = np.array([sim.moment_arms(q) for q in path])
     warm = np.array([sim.moment_arms(q, warm=True) for q in path])
     np.testing.assert_allclose(warm, cold, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(target=st.floats(0.0, 1.0), start=st.floats(0.0, 1.0), warm=st.booleans())
+def test_the_compiled_closure_closes_on_the_assembly_branch(sim, target, start, warm):
+    """``close_loop`` (compiled: ``linkage.close_compiled``) from any closed pose of the range,
+    warm or cold, to any bucket angle of it: the loop closed to 1e-9 m, the bucket at the target,
+    and the linkage's angles those of the continuation from the reference pose (the assembly
+    branch; the analytic two-circle solution checks that branch above) to 1e-9 rad."""
+    m, link = sim.model, sim.info.linkage
+    lo, hi = sim.info.joint_range[2]
+    d = mujoco.MjData(m)
+    d.qpos[link.bucket_qpos] = lo + start * (hi - lo)
+    close_loop(m, d, link)  # a closed start
+    d.qpos[link.bucket_qpos] = lo + target * (hi - lo)
+    close_loop(m, d, link, warm=warm and abs(target - start) * (hi - lo) < math.radians(5.0))
+    assert d.qpos[link.bucket_qpos] == lo + target * (hi - lo)
+    mujoco.mj_kinematics(m, d)
+    assert np.abs(residual(m, d, link)[[0, 2]]).sum() <= 1e-9
+    ref = mujoco.MjData(m)
+    ref.qpos[link.bucket_qpos] = lo + target * (hi - lo)
+    close_loop(m, ref, link)
+    np.testing.assert_allclose(d.qpos[list(link.qpos)], ref.qpos[list(link.qpos)], rtol=0, atol=1e-9)
