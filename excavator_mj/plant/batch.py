@@ -43,7 +43,7 @@ from .params import Params, check_pilot_delay, default_params
 from .record import COLUMNS, Record
 from .terrain import DigLoad
 from .sim import NOISE_CHUNK, NOISE_STREAM, Sensors, Simulator, check_step_count, run_meta
-from .swing import _LAYOUT as SWING_LAYOUT
+from .swing import LAYOUT as SWING_LAYOUT
 from .swing import NEUTRAL as SWING_NEUTRAL
 
 FINISHED = bl.FINISHED  # status of a simulation that reached its duration
@@ -307,8 +307,8 @@ class BatchSimulator:
         # the set-up reads and writes the shared Simulators (holding forces, poses) and the
         # shared controllers (also those of other batches running in other threads): one shard
         # at a time; the stepping below runs in parallel
-        digs = [k for k, load in enumerate(loads) if _dig_part(load) is not None]
-        if len({id(_dig_part(loads[k])) for k in digs}) < len(digs):
+        digs = [k for k, load in enumerate(loads) if dig_part(load) is not None]
+        if len({id(dig_part(loads[k])) for k in digs}) < len(digs):
             raise UserError("loads: every dig member needs its own DigLoad (its terrain, fill and log)")
         # a swing member's own model: its parking brake is its swing dof's frictionloss (SwingMembers)
         models = [copy.deepcopy(sim.model) if self.swing else sim.model for sim in sims]
@@ -317,7 +317,7 @@ class BatchSimulator:
             tables = np.zeros((n, nmax + 1, 2))
             has_load = np.zeros(n, dtype=bool)
             for k, load in enumerate(loads):
-                dl = _dig_part(load)
+                dl = dig_part(load)
                 if dl is not None:  # a state-dependent load the compiled loop steps (DigMembers)
                     has_load[k] = True
                     if dl.body >= 0:  # the fill's mass goes into this member's own model
@@ -503,7 +503,7 @@ def _dig_probe(sim: Simulator, q0, load) -> tuple[float, float]:
     start pose at rest, the bucket angle of that pose), its force the start's holding load."""
     sim.set_state(q0)
     tip = sim.data.site_xpos[sim.info.tip_site]
-    dl = _dig_part(load)  # a truck-loading cycle's TruckLoad probes through its own call (its strip test)
+    dl = dig_part(load)  # a truck-loading cycle's TruckLoad probes through its own call (its strip test)
     qpos = dl.qpos
     if qpos.shape == (3,):  # the angle of this plant at q0, whichever MjData the load was made with
         j0 = sim.info.joint_qpos[0]
@@ -515,7 +515,7 @@ def _dig_probe(sim: Simulator, q0, load) -> tuple[float, float]:
     return float(fx), float(fz)
 
 
-def _dig_part(load):
+def dig_part(load):
     """The ``terrain.DigLoad`` of a load the compiled loop digs with: the load itself, or a
     truck-loading cycle's (``task/truck_loading.TruckLoad``: its ``inner``, the dump rule
     stepped beside it, ``DigMembers``); None for any other load."""
@@ -600,7 +600,7 @@ class DigMembers:
     def set(self, k: int, ld, data, sim) -> None:
         """Member k's row: its ``DigLoad`` ``ld`` (bound to the model its MjData ``data`` steps
         with) or, for any other load, no dig (``BatchSession`` sets a member again at a restart)."""
-        dl = _dig_part(ld)
+        dl = dig_part(ld)
         self.loads[k] = dl
         self.dad[k], self.dsz[k], self.dpar[k], self.dn[k] = 0, 0, 0.0, 0
         if dl is not None:
@@ -748,7 +748,7 @@ class SwingMembers:
                     phi, gy, gu, cc = (np.ascontiguousarray(v, dtype=float) for v in (w.Phi, w.Gy, w.Gu, w.C))
                     xi, xn = np.zeros(nx), np.zeros(nx)  # this member's own DOB state (the controller may be shared)
                 if w.valve is not None:
-                    valve = np.ascontiguousarray(w._tab, dtype=float)
+                    valve = np.ascontiguousarray(w.valve_table, dtype=float)
                 z[bl.SZ_CTRL], z[bl.SZ_RATIO], z[bl.SZ_NREF], z[bl.SZ_NXI] = 1, ratio, nref, nx
                 z[bl.SZ_VALVE], z[bl.SZ_NVALVE] = int(w.valve is not None), valve.shape[0]
                 p[bl.SP_KP], p[bl.SP_INVKV], p[bl.SP_KV], p[bl.SP_DY] = w.kp, w.inv_kv, w.kv, w.Dy

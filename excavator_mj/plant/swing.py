@@ -42,8 +42,8 @@ SWING_FIELDS = {
     "swing_flow": (1, "m^3/s", "valve flow into port A (negative: into port B)"),
     "tip_world": (3, "m", "bucket tip position x, y, z in the world (the record's tip is its x, z)"),
 }
-_LAYOUT = [(name, n) for name, (n, _, _) in SWING_FIELDS.items()]
-_WIDTH = sum(n for _, n in _LAYOUT)
+LAYOUT = [(name, n) for name, (n, _, _) in SWING_FIELDS.items()]
+_WIDTH = sum(n for _, n in LAYOUT)
 
 
 def swing_variant(params):
@@ -117,7 +117,7 @@ class SwingDrive:
 
     def fields(self, rows: int) -> dict:
         """The swing fields of the first ``rows`` steps (views of the run's table)."""
-        return Record.from_block(self.table[:rows], _LAYOUT)
+        return Record.from_block(self.table[:rows], LAYOUT)
 
     def meta(self) -> dict:
         return {"controller": getattr(self.controller, "name", None), "brake_torque_nm": self.brake_torque,

@@ -133,7 +133,7 @@ class SwingController:
         self.xi = np.zeros(nx)
         self._xn = np.zeros(nx)
         self._out = np.zeros(2)
-        self._tab = np.zeros(1) if valve is None else np.ascontiguousarray(valve, dtype=float)
+        self.valve_table = np.zeros(1) if valve is None else np.ascontiguousarray(valve, dtype=float)
 
     def reset(self, t: float, psi: float) -> None:
         self.ref = math.nan
@@ -150,7 +150,7 @@ class SwingController:
         rd = float(np.interp(t, self.t, self.psi_dot_ref))
         self.ref = r
         kn.swing_control(r, rd, float(psi), float(psi_dot), self.kp, self.inv_kv, self.kv, self.Phi, self.Gy, self.Gu,
-                         self.C, self.Dy, self.xi, self._xn, self.valve is not None, self._tab, self._out)
+                         self.C, self.Dy, self.xi, self._xn, self.valve is not None, self.valve_table, self._out)
         if self.dob is not None:
             self.dhat = float(self._out[1])
         return float(self._out[0])

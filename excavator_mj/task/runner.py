@@ -151,7 +151,7 @@ def compiled_loop(controller, f_ext, swing=None) -> bool:
     our swing controller. The Python loop stays for the rest (a user's controller or load, a
     wrapped load, an open-loop swing command, the soil estimate that replays the run on its
     simulator) and when ``EXCAVATOR_MJ_PYTHON_LOOP=1``."""
-    from ..plant.batch import _dig_part
+    from ..plant.batch import dig_part
 
     if not isinstance(controller, JointController) or os.environ.get(PYTHON_LOOP_ENV) == "1":
         return False
@@ -159,7 +159,7 @@ def compiled_loop(controller, f_ext, swing=None) -> bool:
         return False
     if f_ext is None or hasattr(f_ext, "tabulate"):
         return True
-    dig = _dig_part(f_ext)
+    dig = dig_part(f_ext)
     return dig is not None and getattr(f_ext, "estimate_sim", None) is None
 
 
