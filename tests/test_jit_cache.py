@@ -10,7 +10,7 @@ def _copy(tmp_path):
     from pathlib import Path
 
     src = Path(jit_cache.__file__).parent
-    for name in jit_cache.CHAINED:
+    for name in jit_cache.SOURCES:
         shutil.copy(src / f"{name}.py", tmp_path / f"{name}.py")
     cache = tmp_path / "__pycache__"
     cache.mkdir()
@@ -37,6 +37,17 @@ def test_a_changed_source_drops_the_chained_caches_only(tmp_path):
         f.write("\n# changed\n")
     assert jit_cache.drop_stale(tmp_path)  # soil.py changed: the terrain's kernels (which inline it) go
     assert not (cache / "terrain.f-1.py311.nbi").exists()
+    (cache / "stability.f-1.py311.nbi").write_bytes(b"x")
+    assert not jit_cache.drop_stale(tmp_path)
+    with open(tmp_path / "linkage.py", "a") as f:
+        f.write("\n# changed\n")
+    assert jit_cache.drop_stale(tmp_path)  # the closure changed: the tipping margins (which inline it) go
+    assert not (cache / "stability.f-1.py311.nbi").exists()
+    (cache / "batch_loop.f-1.py311.nbi").write_bytes(b"x")
+    with open(tmp_path / "mjc.py", "a") as f:
+        f.write("\n# changed\n")
+    assert jit_cache.drop_stale(tmp_path)  # MuJoCo's externals / the intrinsic changed: the loop goes
+    assert not (cache / "batch_loop.f-1.py311.nbi").exists()
 
 
 def test_a_missing_or_readonly_folder_is_harmless(tmp_path):

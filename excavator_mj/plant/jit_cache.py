@@ -18,14 +18,18 @@ import hashlib
 import os
 from pathlib import Path
 
-#: the modules whose compiled code inlines each other (their caches go together)
-CHAINED = ("circuit", "kernel", "batch_loop", "soil", "terrain")
+#: the modules whose compiled code inlines each other (their caches go together): the batch loop
+#: inlines the kernels, the circuit, the terrain's and soil's kernels; the tipping margins
+#: (``stability``) inline the linkage's compiled closure
+CHAINED = ("circuit", "kernel", "batch_loop", "soil", "terrain", "linkage", "stability")
+#: their sources, and ``mjc``'s (MuJoCo's C functions and the address intrinsic they inline; no cache of its own)
+SOURCES = CHAINED + ("mjc",)
 STAMP = "jit_sources.sha256"
 
 
 def sources_digest(folder: Path) -> str:
     h = hashlib.sha256()
-    for name in CHAINED:
+    for name in SOURCES:
         h.update((folder / f"{name}.py").read_bytes())
     return h.hexdigest()
 
