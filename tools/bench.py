@@ -57,7 +57,7 @@ Kept from before: ``single_closed_loop_ratio`` (single run / bare Python ``mj_st
 digging (``batch_dig_N_per_s``: N = ``--dig-n`` plants of scenarios/dig.toml's whole 12.5 s cycle in
 loam, tuned H-inf DOB, each its own terrain, fill and bucket mass) over the paper task's batch at that
 N (issue 20 item 4's target: >= 0.5). ``dig_single_real_time_factor_cpu``: the same cycle as one run
-on the single-run loop (a state-dependent load), simulated over CPU seconds (target >= 20). ``vector_env_ratio`` (``_wall``): the Gymnasium
+as ``run_task`` runs it (the compiled loop with one dig member; 30x on the Python loop before), simulated over CPU seconds (target >= 20). ``vector_env_ratio`` (``_wall``): the Gymnasium
 vector env's plant-step rate at the largest N (``vector_env_N_per_s``: ``excavator_mj/Track-v0``,
 20 ms actions, the same seconds; needs the ``[rl]`` extra, else absent) over the batch closed
 loop's at that N. ``bench_cpu_s`` / ``bench_wall_s``: the whole
@@ -432,8 +432,9 @@ def main():
         out["batch_dig_ratio"] = round(out[f"batch_dig_{dn}_per_s"] / out[f"batch_closed_loop_{dn}_per_s"], 3)
         out["batch_dig_ratio_wall"] = round(out[f"batch_dig_{dn}_wall_per_s"] / out[f"batch_closed_loop_{dn}_wall_per_s"], 3)
         section(f"batch_dig_{dn}")
-    # the single dig run (a state-dependent load: the Python loop), simulated seconds per CPU second
-    # of its run (docs/soil.md's target: >= 20x; was a timed test, tests/test_dig.py)
+    # the single dig run (run_task: the compiled loop with one dig member since d985e69; the Python
+    # loop's before, about 30x), simulated seconds per CPU second of its run (docs/soil.md's target:
+    # >= 20x; was a timed test, tests/test_dig.py)
     out["dig_single_real_time_factor_cpu"] = round(max(
         runner.run_task(dscn, kind="p+ff+hinf-dob", design="tuned.toml").metrics["real_time_factor_cpu"]
         for _ in range(big_repeat)), 1)
