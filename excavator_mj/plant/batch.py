@@ -310,9 +310,9 @@ class BatchSimulator:
         digs = [k for k, load in enumerate(loads) if dig_part(load) is not None]
         if len({id(dig_part(loads[k])) for k in digs}) < len(digs):
             raise UserError("loads: every dig member needs its own DigLoad (its terrain, fill and log)")
-        # a swing member's own model: its parking brake is its swing dof's frictionloss (SwingMembers)
-        models = [copy.deepcopy(sim.model) if self.swing else sim.model for sim in sims]
         with _SETUP_LOCK:
+            # a swing member's own model: its parking brake is its swing dof's frictionloss (SwingMembers)
+            models = [copy.deepcopy(sim.model) if self.swing else sim.model for sim in sims]
             # -- start state: holding pressures at q0 against gravity and the load at t = 0
             tables = np.zeros((n, nmax + 1, 2))
             has_load = np.zeros(n, dtype=bool)
