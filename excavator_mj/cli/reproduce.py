@@ -70,8 +70,8 @@ def _plot(fn, *args, **kw) -> None:
         _PLOT(fn, *args, **kw)
 
 
-#: the digging section's soil study: cycles per controller by default (docs/soil.md: 200 take
-#: 74 s wall, 102 s CPU on the 2 cores alone, beyond reproduce's 90 s; 30 take about 11 s)
+#: the digging section's soil study: cycles per controller by default (docs/soil.md; 200 make the
+#: default reproduce 106.5 s instead of 79, beyond its 90 s: 2026-12-22, load 1.8-2.8)
 SOIL_N = 30
 #: truck-loading cycles per controller in reproduce's truck study by default (--truck-n)
 TRUCK_N = 5
@@ -100,7 +100,7 @@ def add_arguments(p) -> None:
     p.add_argument("--soil-n", type=int, default=SOIL_N, metavar="N",
                    help=f"dig cycles per controller in the digging section's soil study on the 20 t machine "
                         f"(default {SOIL_N}, within reproduce's time budget; 200: the study of docs/soil.md, about "
-                        f"75 s more on 2 cores; 0 skips it)")
+                        f"30 s more on 2 cores; 0 skips it)")
     p.add_argument("--no-machine", action="store_true",
                    help="skip the runs on the machine plants (preset 'machine': the pump circuit on the paper's attachment; preset 'machine': the 20 t machine)")
     p.add_argument("--studies-n", type=int, default=200, metavar="N",
