@@ -1,4 +1,4 @@
-"""The truck-loading cycle on the batch engine (issue 20 items 4-5; ``plant.batch.SwingMembers``,
+"""The truck-loading cycle on the batch engine (issue 20 items 4-5; ``plant.swing.SwingMembers``,
 ``batch_loop._swing_commands`` / ``_swing_records`` / ``_truck_dump``): a truck member of a batch
 equals its single run (``run_task``'s Python loop with ``plant/swing.py``'s ``SwingDrive`` and
 ``task/truck_loading.TruckLoad``, the reference) bit for bit, record, swing fields, the dump's

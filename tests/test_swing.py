@@ -307,3 +307,12 @@ def test_a_swing_run_is_in_its_rerun_recording(swing_sim, tmp_path):
     yaw = 2.0 * np.arctan2(quat[:, 2], quat[:, 3])
     np.testing.assert_allclose(yaw, np.interp(upper["t"] / 1e9, rec["t"], rec["swing_angle"]), atol=1e-6)
     assert yaw.max() > 0.02  # rad: it turned
+
+
+def test_the_swing_record_layout_is_the_kernels():
+    """``plant.swing.LAYOUT`` (the record's swing fields) is as wide as the table the compiled
+    kernels write (``batch_loop.SWING_WIDTH``); their order is held by tests/test_batch_truck.py."""
+    from excavator_mj.plant import batch_loop as bl
+    from excavator_mj.plant.swing import LAYOUT
+
+    assert sum(n for _, n in LAYOUT) == bl.SWING_WIDTH

@@ -41,10 +41,10 @@ from . import kernel as kn
 from .hydraulics import HydraulicCylinders
 from .params import Params, check_pilot_delay, default_params
 from .record import COLUMNS, Record
-from .terrain import DigLoad
+from .terrain import TRUCK_NPAR, DigLoad
 from .sim import NOISE_CHUNK, NOISE_STREAM, Sensors, Simulator, check_step_count, run_meta
 from .swing import LAYOUT as SWING_LAYOUT
-from .swing import NEUTRAL as SWING_NEUTRAL
+from .swing import NO_SWING, SwingMembers
 
 FINISHED = bl.FINISHED  # status of a simulation that reached its duration
 MIN_SHARD = 4  # fewest simulations per thread (below, one thread's loop costs more than it saves)
@@ -447,7 +447,7 @@ class BatchSimulator:
         forces = np.zeros((n, nf))  # the cylinder forces of a step, before they go into each MjData's ctrl
         noisy = row is not None
         dig = DigMembers(loads, datas, sims) if digs else None
-        sw = SwingMembers(swings, models, datas, sims, steps, dt) if self.swing else _NO_SWING
+        sw = SwingMembers(swings, models, datas, sims, steps, dt) if self.swing else NO_SWING
         # blocks of steps between returns to Python (an abandoned run ends within one block); a
         # block with noisy sensors stays inside one chunk of noise rows (Sensors.row draws it)
         i = 0
@@ -523,6 +523,18 @@ def dig_part(load):
         return load
     inner = getattr(load, "inner", None)
     return inner if isinstance(inner, DigLoad) and hasattr(load, "truck") else None
+
+
+def member_sim(sim: Simulator, load) -> Simulator:
+    """``sim`` as a batch member's dig load left its model: a copy on the member's own model (the
+    fill's mass in its bucket as the run left it: what its tipping margin and metrics measure, as a
+    single run's own model) when the load wrote into one, else ``sim`` itself."""
+    dl = dig_part(load)
+    if dl is None or dl.model is None or dl.model is sim.model:
+        return sim
+    out = copy.copy(sim)
+    out.model = dl.model
+    return out
 
 
 def _address(a, shape=None) -> int:
@@ -665,117 +677,20 @@ class DigMembers:
         self.dn[k] = ld._n  # the rows its probe at t = 0 logged
 
     def _set_truck(self, k, ld, data, sim) -> None:
-        """A truck member's dump rule (``batch_loop._truck_dump``): the TruckLoad ``ld``'s arrays and
-        constants, the fill's centre (the ``payload`` site) in this member's MjData."""
-        a, z, p = self.dad[k], self.dsz[k], self.dpar[k]
+        """A truck member's dump (``terrain.truck_dump``, TruckLoad's own kernel): the TruckLoad ``ld``'s
+        arrays and constants, the fill's centre (the ``payload`` site) in this member's MjData."""
+        a, z = self.dad[k], self.dsz[k]
         a[bl.DA_FILLAT] = _address(data.site_xpos[sim.model.site("payload").id], (3,))
         a[bl.DA_TACC] = _address(ld._acc, (3,))
         a[bl.DA_TVOL] = _address(ld.volumes, (ld.volumes.shape[0], 3))
+        a[bl.DA_TPAR] = _address(ld.dump_params, (TRUCK_NPAR,))
         z[bl.DS_TRUCK], z[bl.DS_TVOLROWS] = 1, ld.volumes.shape[0]
-        ter = ld.dig.terrain
-        p[[bl.DP_HALFW, bl.DP_HIGH, bl.DP_TCAP, bl.DP_FULL, bl.DP_EMPTYE, bl.DP_MOUTHX, bl.DP_MOUTHZ]] = (
-            ld.half_width, ld.high, ld.capacity, ld.full, ld.empty, ld.mouth[0], ld.mouth[1])
-        p[[bl.DP_BEDX0, bl.DP_BEDX1, bl.DP_BEDY0, bl.DP_BEDY1, bl.DP_FLOOR]] = ld.bed
-        p[[bl.DP_TX0, bl.DP_TDX, bl.DP_TWIDTH]] = ter.x0, ter.dx, ter.width
 
     def sync(self) -> None:
         """Each load's count of logged rows after a block of steps."""
         for k, ld in enumerate(self.loads):
             if isinstance(ld, DigLoad):
                 ld._n = int(self.dn[k])
-
-
-class _NoSwing:
-    """The swing tables of a batch without the swing (zero rows: ``run_steps`` with ``swing`` false
-    never reads them; the array types of :class:`SwingMembers`', one compiled loop)."""
-
-    swa = np.zeros((0, bl.NSWADDR), dtype=np.int64)
-    sws = np.zeros((0, bl.NSWSIZE), dtype=np.int64)
-    swp = np.zeros((0, bl.NSWPAR))
-    swx = np.zeros((0, bl.NSWSTATE))
-    out = np.zeros((0, 2))
-
-
-_NO_SWING = _NoSwing()
-
-
-class SwingMembers:
-    """The swing of every member of a swing batch as the compiled loop steps it
-    (``batch_loop._swing_commands`` / ``_swing_records``; ``plant/swing.py``'s ``SwingDrive`` in
-    the single run): per member the addresses of its swing angle and rate (its MjData), of its
-    swing dof's frictionloss (its own MjModel: the parking brake), of its swing record table and
-    of its controller's tables (the reference angle and rate at each sample, the DOB's
-    matrices and state, the valve's inverse), with their sizes, gains and the brake's state.
-    The brake is set at construction (the run starts parked, as ``SwingDrive``'s), the model's
-    own friction written back by :meth:`release`."""
-
-    def __init__(self, swings, models, datas, sims, steps, dt: float):
-        n = len(swings)
-        self.swa = np.zeros((n, bl.NSWADDR), dtype=np.int64)
-        self.sws = np.zeros((n, bl.NSWSIZE), dtype=np.int64)
-        self.swp = np.zeros((n, bl.NSWPAR))
-        self.swx = np.zeros((n, bl.NSWSTATE))
-        self.out = np.zeros((n, 2))
-        self.tables, self._keep, self._meta = [], [], []
-        self.models, self.dofs, self.friction = models, [], []
-        for k, (w, m, d, sim) in enumerate(zip(swings, models, datas, sims)):
-            info, sp = sim.info, sim.params.swing
-            dof = info.swing_dof
-            friction = float(m.dof_frictionloss[dof])
-            delay = int(round(sp.brake_delay / dt))
-            tab = np.full((int(steps[k]) + 1, bl.SWING_WIDTH), math.nan)
-            a, z, p, x = self.swa[k], self.sws[k], self.swp[k], self.swx[k]
-            a[bl.SA_PSI] = d.qpos[info.swing_qpos:].ctypes.data
-            a[bl.SA_PSID] = d.qvel[dof:].ctypes.data
-            a[bl.SA_FRIC] = m.dof_frictionloss[dof:].ctypes.data
-            a[bl.SA_TAB] = tab.ctypes.data
-            z[bl.SZ_ON], z[bl.SZ_DELAY], z[bl.SZ_ROWS] = 1, delay, tab.shape[0]
-            p[bl.SP_FRIC], p[bl.SP_BRAKE], p[bl.SP_NEUTRAL] = friction, sp.brake_torque, SWING_NEUTRAL
-            x[bl.SX_U], x[bl.SX_REF], x[bl.SX_DHAT] = 0.0, math.nan, math.nan
-            x[bl.SX_NEUTRAL], x[bl.SX_ENGAGED] = float(delay), 1.0  # parked: the lever long enough in neutral
-            keep = [tab]
-            empty = np.zeros(1)
-            phi = gy = gu = cc = xi = xn = valve = empty
-            if w is not None:
-                ratio = int(round(w.period / dt))
-                if ratio < 1 or abs(ratio * dt - w.period) > 1e-9:
-                    raise UserError(f"swing.period: {w.period} s must be a multiple of the step {dt} s")
-                w.reset(0.0, float(d.qpos[info.swing_qpos]))
-                nref = int(steps[k]) // ratio + 1
-                ref = np.ascontiguousarray(w.reference_at((np.arange(nref) * ratio) * dt))  # the single run's i * dt
-                nx = w.xi.shape[0]
-                if nx:
-                    phi, gy, gu, cc = (np.ascontiguousarray(v, dtype=float) for v in (w.Phi, w.Gy, w.Gu, w.C))
-                    xi, xn = np.zeros(nx), np.zeros(nx)  # this member's own DOB state (the controller may be shared)
-                if w.valve is not None:
-                    valve = np.ascontiguousarray(w.valve_table, dtype=float)
-                z[bl.SZ_CTRL], z[bl.SZ_RATIO], z[bl.SZ_NREF], z[bl.SZ_NXI] = 1, ratio, nref, nx
-                z[bl.SZ_VALVE], z[bl.SZ_NVALVE] = int(w.valve is not None), valve.shape[0]
-                p[bl.SP_KP], p[bl.SP_INVKV], p[bl.SP_KV], p[bl.SP_DY] = w.kp, w.inv_kv, w.kv, w.Dy
-                a[bl.SA_REF] = ref.ctypes.data
-                keep.append(ref)
-            for col, arr in ((bl.SA_PHI, phi), (bl.SA_GY, gy), (bl.SA_GU, gu), (bl.SA_C, cc), (bl.SA_XI, xi),
-                             (bl.SA_XN, xn), (bl.SA_VALVE, valve)):
-                a[col] = arr.ctypes.data
-                keep.append(arr)
-            if w is None:
-                a[bl.SA_REF] = empty.ctypes.data
-            self._keep.append(keep)  # alive while the loop reads them
-            self.tables.append(tab)
-            self.dofs.append(dof)
-            self.friction.append(friction)
-            self._meta.append({"controller": getattr(w, "name", None), "brake_torque_nm": sp.brake_torque,
-                               "brake_delay_steps": delay})
-            m.dof_frictionloss[dof] = friction + sp.brake_torque  # the run starts parked, brake on
-
-    def meta(self, k: int) -> dict:
-        """Member k's ``record.meta["swing"]`` (``SwingDrive.meta``)."""
-        return dict(self._meta[k])
-
-    def release(self) -> None:
-        """Every member's swing friction back to its model's own (``SwingDrive.release``)."""
-        for m, dof, f in zip(self.models, self.dofs, self.friction):
-            m.dof_frictionloss[dof] = f
 
 
 class RecordBlocks:

@@ -24,8 +24,6 @@ loop never runs old kernels. ``KERNEL_LAYOUT`` below stays as a record of the la
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
@@ -162,7 +160,7 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
     ``ten_vel`` with a fourth column, the motor's), each swing member's command and brake
     (:func:`_swing_commands`) before the step's hydraulics, its swing record row
     (:func:`_swing_records`) after the record's: ``swa`` .. ``sw_out`` the tables of
-    ``plant.batch.SwingMembers`` (zero rows without ``swing``)."""
+    ``plant.swing.SwingMembers`` (zero rows without ``swing``)."""
     n = status.shape[0]
     running = 0
     for i in range(i0, i1):
@@ -230,10 +228,10 @@ def run_steps(i0, i1, dt, steps, mptr, dptr, ad, fail_step, open_loop, commands_
 # per member: no Python and no allocation per step.
 (DA_STATE, DA_H, DA_TAB, DA_EXT, DA_GRID, DA_TOOL, DA_LOG, DA_EXTRA, DA_POINT, DA_EMPTY, DA_FILLCOM, DA_APPLIED,
  DA_BMASS, DA_BIPOS, DA_BINERTIA, DA_BIQUAT, DA_ANCHOR, DA_ANGLES, DA_BANCHOR, DA_BAXIS, DA_BQVEL, DA_FILLAT,
- DA_TACC, DA_TVOL) = range(24)
-NDIGADDR = 24  # + the rocking base's joint anchors, axes and rates in its MjData (DS_NBASE of them); + a truck
+ DA_TACC, DA_TVOL, DA_TPAR) = range(25)
+NDIGADDR = 25  # + the rocking base's joint anchors, axes and rates in its MjData (DS_NBASE of them); + a truck
 # member's (task/truck_loading.TruckLoad): the fill's centre in its MjData (the payload site), the load's
-# cumulative volumes (3,) and their log (DS_TVOLROWS, 3)
+# cumulative volumes (3,), their log (DS_TVOLROWS, 3) and its dump constants (terrain.TRUCK_NPAR,)
 # integer sizes: dig member?, terrain nodes, the soil table's (alpha, depth, slope) nodes, log rows,
 # extra-load rows, bodies of the model, the bucket body, whether the soil sees the actual bucket
 # angle (else the angle table, DA_ANGLES, of DS_ANGLES rows), the state / grid / tool / empty sizes
@@ -243,11 +241,8 @@ NDIGSIZE = 19  # + the base's joint count and slide mask (kernel.add_base_veloci
 # float parameters: Digging's (x0, dx, width, bank capacity, spill length, v0, slope length), the
 # extra load's period, s_max, the soil's density, the fill box's aspect, the angle table's period
 (DP_X0, DP_DX, DP_WIDTH, DP_CAP, DP_SPILL, DP_V0, DP_SLOPELEN, DP_EXTRAPER, DP_SMAX, DP_DENSITY, DP_ASPECT,
- DP_ANGLEPER, DP_HALFW, DP_HIGH, DP_TCAP, DP_FULL, DP_EMPTYE, DP_MOUTHX, DP_MOUTHZ, DP_BEDX0, DP_BEDX1, DP_BEDY0,
- DP_BEDY1, DP_FLOOR, DP_TX0, DP_TDX, DP_TWIDTH) = range(27)
-NDIGPAR = 27  # + a truck member's: the strip's half width, the height it reports off the strip, the bucket's
-# bank capacity, the dump rule's mouth elevations (full, empty) [rad] and mouth normal, the truck bed's box,
-# the terrain's x0, dx and width (TruckLoad's own copies)
+ DP_ANGLEPER) = range(12)
+NDIGPAR = 12
 
 
 @numba.njit(**kn._JIT)
@@ -291,9 +286,8 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
     z_tip = tip[s, 2]
     on_strip = True
     if truck:  # swung away from the soil strip, the soil sees the tip high above the ground (TruckLoad)
-        on_strip = abs(tip[s, 1]) <= p[DP_HALFW]
-        if not on_strip:
-            z_tip = p[DP_HIGH]
+        tp = numba.carray(_f64(dad[s, DA_TPAR]), (tn.TRUCK_NPAR,))
+        on_strip, z_tip = tn.truck_tip_height(tip[s, 1], z_tip, tp)
     fx, fz, dn[s] = dig_step_filled(state, h, p[DP_X0], p[DP_DX], p[DP_WIDTH], p[DP_CAP], p[DP_SPILL], tab, grid,
                                     p[DP_V0], p[DP_SLOPELEN], ext, tool, tip[s, 0], z_tip, tipvel[s, 0],
                                     tipvel[s, 1], t, q, angles, p[DP_ANGLEPER], log, dn[s], extra, p[DP_EXTRAPER],
@@ -301,51 +295,15 @@ def _dig_member(s, t, dad, dsz, dpar, dn, qpos, qvel, tip, anchors, tipvel, fext
                                     bipos, binertia, biquat, dsz[s, DS_BODY])
     fext[s, 0] = fx
     fext[s, 1] = fz
-    if truck:
-        _truck_dump(s, state, h, p, on_strip, qpos[s, 0] + qpos[s, 1] + qpos[s, 2], dad, dsz, dn[s] - 1)
+    if truck:  # the dump (TruckLoad's kernel), its volumes into the row this step logged
+        tn.truck_dump(state, h, tp, on_strip, qpos[s, 0] + qpos[s, 1] + qpos[s, 2],
+                      numba.carray(_f64(dad[s, DA_FILLAT]), (3,)), numba.carray(_f64(dad[s, DA_TACC]), (3,)),
+                      numba.carray(_f64(dad[s, DA_TVOL]), (dsz[s, DS_TVOLROWS], 3)), dn[s] - 1)
     return 0
 
 
-@numba.njit(**kn._JIT)
-def _truck_dump(s, state, h, p, on_strip, beta, dad, dsz, k):
-    """A truck member's dump after its soil step (``task/truck_loading.TruckLoad.__call__``'s rule on
-    its arrays): out of the soil, the fill beyond the share its mouth's elevation holds leaves the
-    bucket from the fill's centre, into the truck's bed, back onto the strip or beside it; the
-    cumulative volumes (dumped, laid back, dropped) into log row ``k``."""
-    fill = state[tn._FILL]
-    if not (state[tn._DEPTH] <= 0.0 and fill > 0.0):
-        _truck_log(s, dad, dsz, k)
-        return
-    e = p[DP_MOUTHX] * math.sin(beta) + p[DP_MOUTHZ] * math.cos(beta)
-    e = math.asin(max(-1.0, min(1.0, e)))
-    share = min(max((e - p[DP_EMPTYE]) / (p[DP_FULL] - p[DP_EMPTYE]), 0.0), 1.0)
-    out = fill - share * p[DP_TCAP]
-    if out > 0.0:
-        state[tn._FILL] -= out
-        acc = numba.carray(_f64(dad[s, DA_TACC]), (3,))
-        at = numba.carray(_f64(dad[s, DA_FILLAT]), (3,))
-        x, y, z = at[0], at[1], at[2]
-        if p[DP_BEDX0] <= x <= p[DP_BEDX1] and p[DP_BEDY0] <= y <= p[DP_BEDY1] and z >= p[DP_FLOOR]:
-            acc[0] += out
-        elif on_strip:
-            tn.deposit(h, p[DP_TX0], p[DP_TDX], x - 0.15, x + 0.15, out / p[DP_TWIDTH])
-            acc[1] += out
-        else:
-            acc[2] += out
-    _truck_log(s, dad, dsz, k)
-
-
-@numba.njit(**kn._JIT)
-def _truck_log(s, dad, dsz, k):
-    if 0 <= k < dsz[s, DS_TVOLROWS]:
-        acc = numba.carray(_f64(dad[s, DA_TACC]), (3,))
-        vol = numba.carray(_f64(dad[s, DA_TVOL]), (dsz[s, DS_TVOLROWS], 3))
-        for c in range(3):
-            vol[k, c] = acc[c]
-
-
 # -- the swing inside the loop: the truck-loading cycle's upper structure (plant/swing.py's SwingDrive) ---------
-# Per swing member (``plant.batch.SwingMembers``): addresses of its swing angle and rate in its MjData, the
+# Per swing member (``plant.swing.SwingMembers``): addresses of its swing angle and rate in its MjData, the
 # swing dof's frictionloss in its own MjModel (the parking brake), its swing record table, its controller's
 # reference table (angle, rate at each sample) and DOB matrices, its valve's inverse table
 (SA_PSI, SA_PSID, SA_FRIC, SA_TAB, SA_REF, SA_PHI, SA_GY, SA_GU, SA_C, SA_XI, SA_XN, SA_VALVE) = range(12)
@@ -366,7 +324,7 @@ SWING_WIDTH = 13  # the swing record's columns (plant/swing.py SWING_FIELDS)
 @numba.njit(**kn._JIT)
 def _swing_commands(i, status, swa, sws, swp, swx, out2, cmd):
     """Step ``i``'s swing valve command of every running swing member into ``cmd[s, 3]`` and its
-    brake (``SwingDrive.command``'s rule): its controller at its samples (``kernel.swing_control``
+    brake (the single run's too: ``plant.swing.SwingDrive``): our controller at its samples (``kernel.swing_control``
     on the reference table's row ``i // ratio``), the command held between; the brake engages
     after ``delay`` steps of a neutral command and releases at the next command, written into
     its model's swing frictionloss."""
@@ -407,7 +365,7 @@ def _swing_commands(i, status, swa, sws, swp, swx, out2, cmd):
 
 @numba.njit(**kn._JIT)
 def _swing_records(i, status, swa, sws, swx, state, tip):
-    """Row ``i`` of every running swing member's swing record (``SwingDrive.record``'s columns)."""
+    """Row ``i`` of every running swing member's swing record (``plant.swing.LAYOUT``'s columns; the single run's too)."""
     for s in range(status.shape[0]):
         if status[s] != 0 or sws[s, SZ_ON] == 0 or i >= sws[s, SZ_ROWS]:
             continue

@@ -121,6 +121,61 @@ def deposit(h, x0, dx, xa, xb, area):
         h[i] += dh
 
 
+#: a truck-loading cycle's dump constants (``task/truck_loading.TruckLoad.dump_params``, read by
+#: :func:`truck_tip_height` and :func:`truck_dump`): the soil strip's half width [m], the height the
+#: soil sees off the strip [m], the bucket's bank capacity [m^3], the mouth elevations of a full and an
+#: empty hold [rad], the mouth's outward normal (x, z) in the bucket frame, the truck bed's box (x0, x1,
+#: y0, y1 [m], floor z [m]), the terrain's x0, dx and width [m]
+(TK_HALFW, TK_HIGH, TK_CAP, TK_FULL, TK_EMPTY, TK_MOUTHX, TK_MOUTHZ, TK_BEDX0, TK_BEDX1, TK_BEDY0, TK_BEDY1,
+ TK_FLOOR, TK_X0, TK_DX, TK_WIDTH) = range(15)
+TRUCK_NPAR = 15
+
+
+@numba.njit(cache=True)
+def mouth_elevation_at(mx, mz, beta):
+    """The elevation [rad] of a bucket mouth's outward normal (mx, mz) (bucket frame) at the
+    pin-tip angle ``beta`` [rad] (the bucket frame's x along its pin-tip line, turned by beta about
+    -y: local (x, z) -> world z = x sin beta + z cos beta)."""
+    return math.asin(max(-1.0, min(1.0, mx * math.sin(beta) + mz * math.cos(beta))))
+
+
+@numba.njit(cache=True)
+def truck_tip_height(tip_y, tip_z, tp):
+    """(on the strip?, the tip height the soil sees [m]): swung away from the soil strip (|y| beyond
+    its half width) the soil sees the tip ``tp[TK_HIGH]`` high, above any ground."""
+    on_strip = abs(tip_y) <= tp[TK_HALFW]
+    return on_strip, (tip_z if on_strip else tp[TK_HIGH])
+
+
+@numba.njit(cache=True)
+def truck_dump(state, h, tp, on_strip, beta, fill_at, acc, volumes, k):
+    """The truck-loading cycle's dump after a soil step (``task/truck_loading`` module docstring; the
+    single run's ``TruckLoad`` and the batch's truck members call it): out of the soil (``state``'s
+    depth <= 0), the fill beyond the share of the bucket's capacity its mouth's elevation at
+    ``beta`` [rad] holds leaves the bucket from ``fill_at`` (3,) [m, world], into the bed
+    (``acc[0]``), back onto the strip ``h`` (``acc[1]``, spread over 0.3 m) or beside it
+    (``acc[2]``) [m^3 bank, cumulative]; ``acc`` into ``volumes[k]`` (a row of the load's log)."""
+    fill = state[_FILL]
+    if state[_DEPTH] <= 0.0 and fill > 0.0:
+        e = mouth_elevation_at(tp[TK_MOUTHX], tp[TK_MOUTHZ], beta)
+        share = min(max((e - tp[TK_EMPTY]) / (tp[TK_FULL] - tp[TK_EMPTY]), 0.0), 1.0)
+        out = fill - share * tp[TK_CAP]
+        if out > 0.0:
+            state[_FILL] -= out
+            x, y, z = fill_at[0], fill_at[1], fill_at[2]
+            if tp[TK_BEDX0] <= x <= tp[TK_BEDX1] and tp[TK_BEDY0] <= y <= tp[TK_BEDY1] and z >= tp[TK_FLOOR]:
+                acc[0] += out
+            elif on_strip:
+                deposit(h, tp[TK_X0], tp[TK_DX], x - 0.15, x + 0.15, out / tp[TK_WIDTH])
+                acc[1] += out
+            else:
+                acc[2] += out
+    if 0 <= k < volumes.shape[0]:
+        for c in range(3):
+            volumes[k, c] = acc[c]
+    return 0
+
+
 @numba.njit(cache=True)
 def surface_slope(h, x0, dx, x, s, length):
     """Slope [rad] of the surface ahead of ``x`` in the travel direction ``s`` (+1 / -1), rising

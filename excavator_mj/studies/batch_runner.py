@@ -11,7 +11,6 @@ steps our stacked linear controllers only), with the same metrics.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -25,7 +24,7 @@ import numpy as np
 
 from .. import JOINTS
 from ..errors import UserError
-from ..plant.batch import BatchSimulator
+from ..plant.batch import BatchSimulator, member_sim
 from ..synthesis.controllers import make_controller
 from ..synthesis.design import load_design
 from ..task.kinds import DIG_METRIC_FIELDS, TASK_KINDS, TRUCK_METRIC_FIELDS, single_loop_only, task_kind
@@ -60,7 +59,7 @@ def run_tasks(cases: Sequence[tuple[dict, str | None, str | None]], *, nthread: 
     fill and bucket mass inside the compiled loop (``plant.batch.DigMembers``), measured as
     ``run_task`` measures them (``DigTask.finish``; ``TaskRun.dig``); one with ``soil.estimate``
     goes to the single-run loop. Truck-loading cases (``trajectory.kind = "truck_loading"``) run
-    on the batch engine with their swing (``plant.batch.SwingMembers``: the swing controller,
+    on the batch engine with their swing (``plant.swing.SwingMembers``: the swing controller,
     parking brake and dump inside the loop), in batches of their own (a batch is all swing
     plants or none). ``tipping_margin`` false skips the machine's tipping margin (about 50 ms a
     5 s run on the 20 t machine; a study that does not report it), except on a truck-loading
@@ -172,10 +171,7 @@ def _run_vectorized(scns, factory, name, nthread, chunk, keep_records, progress)
         wall = (time.perf_counter() - t0) / len(part)
         for k, (res, meta) in enumerate(zip(results, metas)):
             m = metrics(res.record, refs[k], kind=kind, design=name, wall_time=wall, scenario=meta["scenario"])
-            sim = batch.sims[k]
-            if getattr(loads[k], "model", None) is not None and loads[k].model is not sim.model:
-                sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it (as _run_chunk)
-                sim.model = loads[k].model
+            sim = member_sim(batch.sims[k], loads[k])  # a dig member's own model, its bucket as the run left it
             add_tipping_margin(m, res.record, sim)
             if res.record.n_samples >= 2:  # the kind's numbers (a dig run's fill, energy, drag error)
                 m.update(tasks[k].finish(res.record, refs[k], loads[k], wall))
@@ -256,11 +252,7 @@ def _run_chunk(part, shared: _SharedParts, nthread: int, keep_records: bool, aba
     for k, ((scn, kind, design), it, res, meta) in enumerate(zip(part, items, results, metas)):
         ref, _, load, task = it
         m = metrics(res.record, ref, kind=kind, design=design, wall_time=wall, scenario=meta["scenario"])
-        sim = batch.sims[k]
-        own = getattr(load, "model", None) or getattr(getattr(load, "inner", None), "model", None)  # a TruckLoad's
-        if own is not None and own is not sim.model:
-            sim = copy.copy(sim)  # a dig member's own model: its bucket as the run left it, as run_task measures
-            sim.model = own
+        sim = member_sim(batch.sims[k], load)  # a dig member's own model, its bucket as the run left it
         if shared.margins or task is TASK_KINDS["truck_loading"]:  # one of the truck cycle's own numbers
             task.tipping_margin(m, res.record, sim, load)  # run_task's (a truck cycle's with its bucket loaded)
         if res.record.n_samples >= 2:  # the kind's numbers (a dig run's: its fields, fill, energy; run_task's)

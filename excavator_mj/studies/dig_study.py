@@ -240,7 +240,7 @@ def run_truck_study(n: int, *, seed: int = SOIL_STUDY_SEED, kinds=SOIL_STUDY_KIN
     """``n`` truck-loading cycles (``scenarios/truck_loading.toml`` on the machine with its swing)
     per controller kind over the soil study's draws (the same ``n`` first draws of ``seed``):
     :func:`run_soil_study` on that scenario, its numbers :data:`TRUCK_STUDY_METRICS`. On the batch
-    engine with their swing (``plant.batch.SwingMembers``): about 0.8 s of CPU each."""
+    engine with their swing (``plant.swing.SwingMembers``): about 0.8 s of CPU each."""
     from ..paths import scenarios_dir
     from ..task.scenario import load_scenario
 

@@ -169,7 +169,7 @@ def single_loop_only(scn: dict) -> bool:
     """Whether a case runs on the single-run loop even for our controllers: a dig or
     truck-loading cycle with ``soil.estimate`` (its estimate replays the run on the run's own
     simulator); every other dig case runs on the batch engine (``plant.batch.DigMembers``), the
-    truck-loading cycle with its swing too (``plant.batch.SwingMembers``)."""
+    truck-loading cycle with its swing too (``plant.swing.SwingMembers``)."""
     if task_kind(scn) is TASK_KINDS["line"]:
         return False
     return bool((scn.get("soil") or {}).get("estimate", False))

@@ -4,7 +4,6 @@ between the line and the dig cycle is the scenario's task kind (``task/kinds.py`
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import time
@@ -13,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SimulationDiverged, UserError
-from ..plant.batch import BatchSimulator
+from ..plant.batch import BatchSimulator, dig_part, member_sim
 from ..plant.record import Record
 from ..plant.sim import Simulator
 from ..synthesis.controllers import JointController, make_controller
@@ -151,8 +150,6 @@ def compiled_loop(controller, f_ext, swing=None) -> bool:
     our swing controller. The Python loop stays for the rest (a user's controller or load, a
     wrapped load, an open-loop swing command, the soil estimate that replays the run on its
     simulator) and when ``EXCAVATOR_MJ_PYTHON_LOOP=1``."""
-    from ..plant.batch import dig_part
-
     if not isinstance(controller, JointController) or os.environ.get(PYTHON_LOOP_ENV) == "1":
         return False
     if swing is not None and not hasattr(swing, "reference_at"):
@@ -216,10 +213,7 @@ def run_task(scn: dict, *, kind: str | None = None, design: str | None = None, l
                                                       swings=[swing] if sim.info.swing else None)[0]
         record, error = res.record, res.error
         record.meta.pop("batch_index", None)
-        own = getattr(load, "model", None) or getattr(getattr(load, "inner", None), "model", None)
-        if own is not None and own is not sim.model:  # the member's own model: its bucket as the run left it
-            sim = copy.copy(sim)
-            sim.model = own
+        sim = member_sim(sim, load)  # the member's own model: its bucket as the run left it
     else:
         try:
             record = sim.run(reference.duration, q0=reference.theta[0], controller=controller, f_ext=f_ext, meta=meta,

@@ -285,47 +285,29 @@ class TruckLoad:
         self.fill_at = d.site_xpos[sim.model.site("payload").id]  # where the fill leaves the bucket
         j0 = info.joint_qpos[0]
         self.q = d.qpos[j0:j0 + 3]
-        self.half_width = 0.5 * self.dig.soil.width
-        t = self.dig.terrain
-        self.high = float(np.max(t.h)) + 100.0
-        self.capacity = self.dig.bank_capacity
-        self.full, self.empty = math.radians(HOLD_FULL_DEG), math.radians(HOLD_EMPTY_DEG)
-        self.mouth = mouth_normal(sim.model)
         x, y = truck["position"]
-        self.bed = (x - truck["bed_length"] / 2, x + truck["bed_length"] / 2, y - truck["bed_width"] / 2,
-                    y + truck["bed_width"] / 2, truck["ground"] + truck["bed_height"] - truck["bed_depth"])
-        self._deposit = tn.deposit
-        self._fill = tn._FILL
-        self._depth = tn._DEPTH
+        t = self.dig.terrain
+        mouth = mouth_normal(sim.model)
+        #: the dump's constants as ``terrain.truck_dump`` reads them (``terrain.TK_*``): the strip's
+        #: half width, the height the soil sees off it, the bank capacity, the hold's mouth elevations,
+        #: the mouth normal, the bed's box, the terrain's grid
+        self.dump_params = np.array([0.5 * self.dig.soil.width, float(np.max(t.h)) + 100.0, self.dig.bank_capacity,
+                                     math.radians(HOLD_FULL_DEG), math.radians(HOLD_EMPTY_DEG), mouth[0], mouth[1],
+                                     x - truck["bed_length"] / 2, x + truck["bed_length"] / 2,
+                                     y - truck["bed_width"] / 2, y + truck["bed_width"] / 2,
+                                     truck["ground"] + truck["bed_height"] - truck["bed_depth"], t.x0, t.dx, t.width])
+        self._tip_height, self._dump = tn.truck_tip_height, tn.truck_dump
         n = len(inner._log)
         self.volumes = np.zeros((n, 3))  # dumped, laid back, dropped (cumulative)
-        self._k = 0
         self._acc = np.zeros(3)
         self.estimate_sim = None
 
     def __call__(self, t, tip_xz, tip_vel_xz):
-        on_strip = abs(self.tip[1]) <= self.half_width
-        fx, fz = self.inner(t, tip_xz if on_strip else (tip_xz[0], self.high), tip_vel_xz)
-        st = self.dig.state
-        if st[self._depth] <= 0.0 and st[self._fill] > 0.0:
-            e = elevation(self.mouth, float(self.q[0] + self.q[1] + self.q[2]))
-            share = min(max((e - self.empty) / (self.full - self.empty), 0.0), 1.0)
-            out = st[self._fill] - share * self.capacity
-            if out > 0.0:
-                st[self._fill] -= out
-                x, y, z = self.fill_at
-                x0, x1, y0, y1, floor = self.bed
-                if x0 <= x <= x1 and y0 <= y <= y1 and z >= floor:
-                    self._acc[0] += out
-                elif on_strip:
-                    ter = self.dig.terrain
-                    self._deposit(ter.h, ter.x0, ter.dx, float(x - 0.15), float(x + 0.15), out / ter.width)
-                    self._acc[1] += out
-                else:
-                    self._acc[2] += out
-        k = self.inner._n - 1  # the row the inner load logged this call in
-        if 0 <= k < len(self.volumes):
-            self.volumes[k] = self._acc
+        on_strip, z = self._tip_height(self.tip[1], tip_xz[1], self.dump_params)
+        fx, fz = self.inner(t, (tip_xz[0], z), tip_vel_xz)
+        # k: the row the inner load logged this call in
+        self._dump(self.dig.state, self.dig.terrain.h, self.dump_params, on_strip, float(self.q[0] + self.q[1] + self.q[2]),
+                   self.fill_at, self._acc, self.volumes, self.inner._n - 1)
         return fx, fz
 
     # the DigLoad's interface the task uses
@@ -366,9 +348,10 @@ def mouth_normal(model) -> tuple[float, float]:
 
 def elevation(mouth: tuple[float, float], beta: float) -> float:
     """The elevation [rad] of the mouth normal ``mouth`` (:func:`mouth_normal`) at the pin-tip
-    angle ``beta`` [rad] (the bucket frame's x along its pin-tip line, turned by beta about -y:
-    local (x, z) -> world z = x sin beta + z cos beta)."""
-    return math.asin(max(-1.0, min(1.0, mouth[0] * math.sin(beta) + mouth[1] * math.cos(beta))))
+    angle ``beta`` [rad] (``terrain.mouth_elevation_at``, the dump's own)."""
+    from ..plant.terrain import mouth_elevation_at
+
+    return float(mouth_elevation_at(mouth[0], mouth[1], float(beta)))
 
 
 def mouth_elevation(model, beta) -> np.ndarray:
