@@ -85,3 +85,22 @@ def test_what_the_engine_does_not_run_on_a_swing_is_refused():
         BatchSession(swing, 0.001, 0.01)
     with pytest.raises(UserError, match="^swings: this batch's plants have no swing joint"):
         BatchSimulator([load_params("machine")]).run(0.01, swings=[object()])
+
+
+def test_the_swing_controllers_own_step_gives_the_kernels_commands(runs):
+    """``SwingController.step`` (the protocol a caller may step by hand) at the recorded samples
+    gives the commands the loop's kernel gave, on the plain loop and with the swing DOB."""
+    from excavator_mj.plant.sim import Simulator
+    from excavator_mj.task.kinds import TASK_KINDS
+
+    for k in (0, 2):
+        r = runs[0][k]
+        scn = r.record.meta["scenario"]
+        sim = Simulator(load_params("machine", {"plant.model": "machine_swing"}))
+        ctl = TASK_KINDS["truck_loading"].swing(scn, r.reference, sim)
+        ratio = int(round(ctl.period / sim.dt))
+        ctl.reset(0.0, 0.0)
+        rec = r.record
+        for i in range(0, rec.n_samples, ratio):  # every sample in order (the DOB's state runs on)
+            u = ctl.step(rec["t"][i], rec["swing_angle"][i], rec["swing_rate"][i], *rec["swing_p"][i])
+            assert u == rec["swing_command"][i], (k, i)

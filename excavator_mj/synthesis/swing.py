@@ -116,7 +116,6 @@ class SwingController:
         self.kp, self.inv_kv = design.kp, 1.0 / design.speed_per_command
         self.ref = math.nan
         self.dhat = math.nan
-        self.dob = None
         nx = 0
         z = np.zeros(0)
         self.Phi, self.Gy, self.Gu, self.C, self.Dy = np.zeros((0, 0)), z, z, z, 0.0
@@ -128,7 +127,6 @@ class SwingController:
             self.Phi = np.ascontiguousarray(d.Phi, dtype=float)
             self.Gy, self.Gu = d.Gy[:, 0].copy(), d.Gu[:, 0].copy()
             self.C, self.Dy = d.C[0].copy(), float(d.Dy)
-            self.dob = (self.Phi, self.Gy, self.Gu, self.C, self.Dy)
             nx = self.Phi.shape[0]
         self.xi = np.zeros(nx)
         self._xn = np.zeros(nx)
@@ -146,11 +144,13 @@ class SwingController:
         return np.stack([np.interp(times, self.t, self.psi_ref), np.interp(times, self.t, self.psi_dot_ref)], axis=1)
 
     def step(self, t: float, psi: float, psi_dot: float, p_a: float, p_b: float) -> float:
+        """The valve command at time ``t`` [s] (the protocol's; the batch engine and the single run
+        step the same kernel on :meth:`reference_at`'s table)."""
         r = float(np.interp(t, self.t, self.psi_ref))
         rd = float(np.interp(t, self.t, self.psi_dot_ref))
         self.ref = r
         kn.swing_control(r, rd, float(psi), float(psi_dot), self.kp, self.inv_kv, self.kv, self.Phi, self.Gy, self.Gu,
                          self.C, self.Dy, self.xi, self._xn, self.valve is not None, self.valve_table, self._out)
-        if self.dob is not None:
+        if self.xi.shape[0]:  # with the DOB: its estimate
             self.dhat = float(self._out[1])
         return float(self._out[0])
